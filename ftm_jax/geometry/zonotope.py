@@ -1,0 +1,203 @@
+"""Zonotopes: exact H-representations, ray shooting and inscribed balls.
+
+A zonotope is ``Z = {c + G u : |u|_inf <= 1}`` with centre ``c`` (d,) and generators ``G`` (d, n).
+The torque set of a tendon-driven finger, ``P_tau = C [f_min, f_max]^n`` (paper eq. 13), is one, and
+so are its linear images ``P_fft = J^{+T} P_tau`` (eq. 14) and ``P_acc = J M^{-1} P_tau`` (eq. 19).
+
+The support function of Z is ``h(a) = a.c + sum_k |a.g_k|``. Every facet of a full-dimensional
+zonotope in R^d is parallel to d-1 of its generators, so its normal is the generalised cross product
+of those generators and ``{x : a.x <= h(a)}`` over all (d-1)-subsets and both signs is the exact
+H-representation (the hyperplane-shifting method). Subsets whose generators are linearly dependent
+(parallel or zero generators) give no facet and are masked out (``valid`` is False for them).
+
+References:
+  Gouttefarde, Krut, "Characterization of parallel manipulator available wrench set facets",
+  Advances in Robot Kinematics, 2010 (hyperplane shifting).
+  Skuric, Padois, Daney, "pycapacity", JOSS 2023 (``hyper_plane_shift_method``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ftm_jax.geometry import linalg
+
+
+class Zonotope(NamedTuple):
+  """``{center + generators @ u : |u|_inf <= 1}``.
+
+  Attributes:
+    center: (d,) centre.
+    generators: (d, n) generators, one per column.
+  """
+  center: jnp.ndarray
+  generators: jnp.ndarray
+
+
+class HalfSpaces(NamedTuple):
+  """``{x : normals[k] . x <= offsets[k] for every k with valid[k]}``.
+
+  Attributes:
+    normals: (K, d) unit outward normals (rows of invalid entries are arbitrary unit vectors).
+    offsets: (K,) offsets ``h``; the signed distance of the origin to facet k is ``offsets[k]``.
+    valid: (K,) bool, False for generator subsets that do not span a facet.
+  """
+  normals: jnp.ndarray
+  offsets: jnp.ndarray
+  valid: jnp.ndarray
+
+
+def box_zonotope(coupling: jnp.ndarray, f_min, f_max, bias=None) -> Zonotope:
+  """The torque zonotope ``P_tau = {C f - bias : f_min <= f <= f_max}`` (eq. 13).
+
+  Args:
+    coupling: (m, n) coupling matrix C (moment arms, metres).
+    f_min: scalar or (n,) lower tendon forces (N).
+    f_max: scalar or (n,) upper tendon forces (N).
+    bias: optional (m,) joint-torque bias subtracted from every torque (gravity ``G(q)``,
+      paper footnote 3); None for none.
+
+  Returns:
+    The zonotope with centre ``C (f_min + f_max) / 2 - bias`` and generators
+    ``C diag((f_max - f_min) / 2)``.
+  """
+  coupling = jnp.asarray(coupling)
+  n = coupling.shape[-1]
+  f_min = jnp.broadcast_to(jnp.asarray(f_min, coupling.dtype), (n,))
+  f_max = jnp.broadcast_to(jnp.asarray(f_max, coupling.dtype), (n,))
+  center = coupling @ ((f_min + f_max) / 2)
+  if bias is not None:
+    center = center - jnp.asarray(bias, coupling.dtype)
+  return Zonotope(center, coupling * ((f_max - f_min) / 2)[None, :])
+
+
+def linear_image(a: jnp.ndarray, z: Zonotope) -> Zonotope:
+  """The image ``A Z`` of a zonotope under a linear map ``A`` (k, d)."""
+  return Zonotope(a @ z.center, a @ z.generators)
+
+
+def support(z: Zonotope, a: jnp.ndarray) -> jnp.ndarray:
+  """Support function ``h_Z(a) = max_{x in Z} a.x = a.c + sum_k |a.g_k|``; a is (..., d)."""
+  return a @ z.center + jnp.sum(jnp.abs(a @ z.generators), axis=-1)
+
+
+def _rtol(dtype) -> float:
+  return 1000.0 * float(jnp.finfo(dtype).eps)
+
+
+def facets(z: Zonotope) -> HalfSpaces:
+  """Exact H-representation of a zonotope in R^d, d >= 2.
+
+  For every (d-1)-subset of generators, the normal is their generalised cross product (for d = 3 the
+  ordinary cross product of a pair), normalised; both signs are kept. A subset is a facet candidate
+  only if the normal's length exceeds ``1000 eps`` times the product of the generators' lengths
+  (Hadamard's bound), so parallel, zero or otherwise dependent generators are masked.
+
+  Args:
+    z: zonotope with d-dimensional centre and n >= d-1 generators.
+
+  Returns:
+    HalfSpaces with ``K = 2 C(n, d-1)`` rows: the first half for the normals ``+a``, the second
+    for ``-a``.
+  """
+  g = z.generators
+  d, n = g.shape
+  idx = linalg.subsets(n, d - 1)  # (S, d-1)
+  sub = jnp.moveaxis(g[:, idx], 0, 1)  # (S, d, d-1)
+  raw = linalg.generalized_cross(sub)  # (S, d)
+  sq = jnp.sum(raw * raw, axis=-1)
+  gn = jnp.prod(jnp.sum(sub * sub, axis=-2), axis=-1)  # product of squared generator lengths
+  valid = sq > (_rtol(g.dtype) ** 2) * gn
+  safe_sq = jnp.where(valid, sq, 1.0)
+  unit = jnp.where(valid[:, None], raw, jnp.eye(d, dtype=g.dtype)[0]) / jnp.sqrt(safe_sq)[:, None]
+  spread = jnp.sum(jnp.abs(unit @ g), axis=-1)
+  centre = unit @ z.center
+  return HalfSpaces(
+      normals=jnp.concatenate([unit, -unit], axis=0),
+      offsets=jnp.concatenate([spread + centre, spread - centre], axis=0),
+      valid=jnp.concatenate([valid, valid], axis=0),
+  )
+
+
+def facets_3d(z: Zonotope) -> HalfSpaces:
+  """Facets of a zonotope in R^3 by hyperplane shifting over pairs of generators; see :func:`facets`."""
+  if z.generators.shape[0] != 3:
+    raise ValueError(f"facets_3d needs a zonotope in R^3, got dimension {z.generators.shape[0]}")
+  return facets(z)
+
+
+def facets_nd(z: Zonotope) -> HalfSpaces:
+  """Facets of a zonotope in R^m from generalised cross products of (m-1)-subsets; see :func:`facets`."""
+  return facets(z)
+
+
+def shift(h: HalfSpaces, offset: jnp.ndarray) -> HalfSpaces:
+  """The half-spaces of ``P + offset`` from those of ``P``: ``h_k -> h_k + a_k . offset``."""
+  return h._replace(offsets=h.offsets + h.normals @ offset)
+
+
+class Ray(NamedTuple):
+  """Result of ray shooting from the origin.
+
+  Attributes:
+    length: ``max{z >= 0 : z d in P}``, or 0 where the ray misses P (see ``hit``).
+    hit: False where no ``z >= 0`` has ``z d`` in P, or where P does not bound the ray (a degenerate,
+      flat H-representation, or a direction with no facet ahead of it).
+  """
+  length: jnp.ndarray
+  hit: jnp.ndarray
+
+
+def ray_length(h: HalfSpaces, direction: jnp.ndarray) -> Ray:
+  """Ray shooting from the origin: the largest z >= 0 with ``z * direction`` in the polytope.
+
+  ``max{z >= 0 : a_k . (z d) <= h_k  for all k}``: facets ahead of the ray (``a.d > 0``) bound z from
+  above by ``h/(a.d)``, facets behind it (``a.d < 0``) bound it from below, facets parallel to it
+  require ``h >= 0``. The result is the upper bound where the bounds are consistent. The direction need
+  not be unit: the answer is in units of its length.
+
+  Args:
+    h: H-representation of the polytope.
+    direction: (d,) direction.
+
+  Returns:
+    A :class:`Ray` with scalar ``length`` and ``hit``.
+  """
+  ad = h.normals @ direction
+  ahead = h.valid & (ad > 0)
+  behind = h.valid & (ad < 0)
+  level = h.valid & (ad == 0)
+  inf = jnp.asarray(jnp.inf, ad.dtype)
+  upper = jnp.min(jnp.where(ahead, h.offsets / jnp.where(ahead, ad, 1.0), inf))
+  lower = jnp.max(jnp.where(behind, h.offsets / jnp.where(behind, ad, 1.0), -inf))
+  lower = jnp.maximum(lower, 0.0)
+  level_ok = jnp.all(jnp.where(level, h.offsets >= 0, True))
+  hit = jnp.isfinite(upper) & (upper >= lower) & level_ok
+  length = jnp.where(hit, jnp.where(jnp.isfinite(upper), upper, 0.0), 0.0)
+  return Ray(length, hit)
+
+
+def inscribed_radius(h: HalfSpaces) -> jnp.ndarray:
+  """Radius of the largest ball centred at the origin inside the polytope.
+
+  ``R = max(0, min_k h_k)`` over valid facets with unit normals (Graettinger and Krogh's acceleration
+  radius when applied to ``P_acc``). A polytope that does not contain the origin, a flat one
+  (rank-deficient image) and one with no valid facet all give 0.
+
+  Args:
+    h: H-representation with unit normals, as from :func:`facets`.
+
+  Returns:
+    Scalar radius.
+  """
+  inf = jnp.asarray(jnp.inf, h.offsets.dtype)
+  r = jnp.min(jnp.where(h.valid, h.offsets, inf))
+  return jnp.where(jnp.isfinite(r), jnp.maximum(r, 0.0), 0.0)
+
+
+def contains_origin(h: HalfSpaces) -> jnp.ndarray:
+  """True where the origin satisfies every valid facet inequality (``h_k >= 0``)."""
+  return jnp.all(jnp.where(h.valid, h.offsets >= 0, True))

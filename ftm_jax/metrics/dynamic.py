@@ -1,0 +1,65 @@
+"""Dynamic Manipulability Index (paper Sec. III-C, eqs. 18-20).
+
+``P_acc = J M^{-1} P_tau`` (eq. 19) is a zonotope in R^3; ``R(P_acc)`` is the radius of the largest
+origin-centred ball inside it, ``min_a h(a)`` over its unit facet normals, and the DMI is
+``R / R_max`` (eq. 20) with ``R_max`` the largest R over the finger's sampled configurations.
+
+References:
+  Li et al. 2024, eqs. 18-20. Graettinger, Krogh, "The acceleration radius: a global performance measure
+  for robotic manipulators", IEEE J. Robot. Autom. 4(1), 1988.
+"""
+
+from __future__ import annotations
+
+import chex
+import jax.numpy as jnp
+
+from ftm_jax.geometry import linalg
+from ftm_jax.geometry import zonotope as zt
+
+
+def _as_float(x):
+  return jnp.asarray(x, dtype=jnp.result_type(float))
+
+
+def acceleration_map(jac, mass):
+  """``J M^{-1}`` (3, m) for an SPD mass matrix, by an unrolled Cholesky solve."""
+  return linalg.spd_solve(mass, jac.T).T
+
+
+def acceleration_radius(jac, mass, coupling, f_min, f_max, *, bias=None):
+  """``R(P_acc)``: radius of the largest origin-centred ball in ``P_acc = J M^{-1} P_tau`` (eqs. 19-20).
+
+  Not normalised: divide by ``R_max`` for the DMI. Units m/s^2.
+
+  Defined values: a rank-deficient ``J M^{-1} C`` (singular J) makes P_acc flat and R = 0; a bias that
+  pushes the origin out of P_acc gives R = 0.
+
+  Args:
+    jac: (3, m) translational fingertip Jacobian.
+    mass: (m, m) symmetric positive definite finger mass matrix.
+    coupling: (m, n) coupling matrix (metres).
+    f_min: scalar or (n,) minimal tendon forces (N).
+    f_max: scalar or (n,) maximal tendon forces (N).
+    bias: optional (m,) joint-torque bias (gravity), shifting ``P_tau`` by ``-bias``.
+
+  Returns:
+    Scalar radius.
+
+  References:
+    Li et al. 2024, eqs. 19-20.
+  """
+  jac, mass, coupling = _as_float(jac), _as_float(mass), _as_float(coupling)
+  chex.assert_rank([jac, mass, coupling], 2)
+  chex.assert_axis_dimension(jac, 0, 3)
+  chex.assert_shape(mass, (jac.shape[1], jac.shape[1]))
+  chex.assert_equal(coupling.shape[0], jac.shape[1])
+  p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
+  p_acc = zt.linear_image(acceleration_map(jac, mass), p_tau)
+  return zt.inscribed_radius(zt.facets(p_acc))
+
+
+def dynamic_manipulability_index(radius, r_max):
+  """DMI ``R(P_acc) / R_max`` (eq. 20); 0 where ``R_max`` is 0."""
+  r_max = jnp.asarray(r_max)
+  return jnp.where(r_max > 0, radius / jnp.where(r_max > 0, r_max, 1.0), 0.0)

@@ -1,0 +1,145 @@
+"""Peak fingertip forces and the Force Index (paper Sec. III-B, eqs. 13-17).
+
+Two fingertip-force sets are offered:
+
+* ``model="projection"`` (the paper's eq. 14):
+  ``P = J^{+T} P_tau = {J^{+T} (C f - bias) : f_min <= f <= f_max}``, a zonotope in R^3 whose facets
+  come from pairs of its generators.
+* ``model="equilibrium"``: ``P = {f : J^T f in P_tau}``, the forces that static balance at every joint
+  allows (the set pycapacity's ``force_polytope`` approximates). The peak force along d is ray shooting
+  in ``P_tau`` (R^m) along ``J^T d``; ``P_tau``'s facets do not depend on q.
+
+For m = 3 and an invertible J the two coincide. The FMV half-space of eq. 15 never binds for a direction
+with ``d0 . d >= 0``, which the finger specification enforces, so the peak force along d is ray shooting
+in P itself.
+
+References:
+  Li, Ganguly, Figueredo, Haddadin, "The Fingertip Manipulability Assessment of Tendon-driven
+  Multi-fingered Hands", IEEE RA-L 9(3), 2024, eqs. 13-17.
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from ftm_jax.geometry import linalg
+from ftm_jax.geometry import zonotope as zt
+
+MODELS = ("projection", "equilibrium")
+
+
+def _as_float(x):
+  return jnp.asarray(x, dtype=jnp.result_type(float))
+
+
+def pinv_transpose(jac: jnp.ndarray):
+  """``J^{+T} = (J J^T)^{-1} J`` for a full-row-rank (3, m) J, by the closed-form 3x3 inverse.
+
+  Args:
+    jac: (3, m) translational Jacobian.
+
+  Returns:
+    ``(A, ok)``: A (3, m) with ``A^T = J^+``, and ``ok`` False where ``J J^T`` is singular to working
+    precision (``det(J J^T) <= 10 eps (tr(J J^T)/3)^3``); A is then finite but meaningless.
+  """
+  gram = jac @ jac.T
+  det = linalg.det3(gram)
+  scale = (jnp.trace(gram) / 3.0) ** 3
+  ok = det > 10.0 * jnp.finfo(gram.dtype).eps * scale
+  inv = linalg.adjugate3(gram) / jnp.where(ok, det, 1.0)
+  return inv @ jac, ok
+
+
+def _check(jac, coupling, directions):
+  chex.assert_rank([jac, coupling, directions], [2, 2, 2])
+  chex.assert_axis_dimension(jac, 0, 3)
+  chex.assert_axis_dimension(directions, 1, 3)
+  chex.assert_equal(jac.shape[1], coupling.shape[0])
+
+
+def torque_facets(coupling, f_min, f_max) -> zt.HalfSpaces:
+  """Facets of the (unbiased) torque zonotope ``P_tau = C [f_min, f_max]^n`` in R^m (eq. 13)."""
+  return zt.facets(zt.box_zonotope(_as_float(coupling), f_min, f_max))
+
+
+def peak_forces(jac, coupling, f_min, f_max, directions, *, model: str = "projection", bias=None,
+                with_hit: bool = False):
+  """Peak fingertip force along each direction (the ``max(z)`` of eq. 17).
+
+  ``z_i = max{z >= 0 : z d_i in P}`` with ``P = J^{+T} (C [f_min, f_max]^n - bias)`` (eq. 14,
+  ``model="projection"``) or ``P = {f : J^T f in C [f_min, f_max]^n - bias}`` (``"equilibrium"``).
+  Computed exactly from the zonotope's facets: ``z_i = min_{a.d_i > 0} h(a) / (a.d_i)``.
+
+  Defined values: where J is singular to working precision (projection model: ``J^+`` is undefined),
+  where the ray misses P (origin outside P, e.g. under a large bias), or where P does not bound the ray
+  (equilibrium model along a direction with ``J^T d = 0``), the force is 0 and ``hit`` is False.
+
+  Args:
+    jac: (3, m) translational fingertip Jacobian.
+    coupling: (m, n) coupling matrix C, moment arms in metres.
+    f_min: scalar or (n,) minimal tendon forces (N).
+    f_max: scalar or (n,) maximal tendon forces (N).
+    directions: (r, 3) unit directions D, ``D[0]`` the FMV.
+    model: ``"projection"`` (eq. 14, default) or ``"equilibrium"``.
+    bias: optional (m,) joint-torque bias (gravity ``G(q)``), shifting ``P_tau`` by ``-bias``.
+    with_hit: also return the (r,) bool ``hit`` flags.
+
+  Returns:
+    (r,) peak forces in newtons, or ``(forces, hit)`` if ``with_hit``.
+
+  References:
+    Li et al. 2024, eqs. 14 and 17.
+  """
+  jac, coupling, directions = _as_float(jac), _as_float(coupling), _as_float(directions)
+  _check(jac, coupling, directions)
+  if model == "projection":
+    a, ok = pinv_transpose(jac)
+    p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
+    h = zt.facets(zt.linear_image(a, p_tau))
+    rays = jax.vmap(lambda d: zt.ray_length(h, d))(directions)
+    hit = rays.hit & ok
+  elif model == "equilibrium":
+    h = torque_facets(coupling, f_min, f_max)
+    if bias is not None:
+      h = zt.shift(h, -_as_float(bias))
+    rays = jax.vmap(lambda d: zt.ray_length(h, jac.T @ d))(directions)
+    hit = rays.hit
+  else:
+    raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+  forces = jnp.where(hit, rays.length, 0.0)
+  return (forces, hit) if with_hit else forces
+
+
+def weighted_mean(values, weights):
+  """``sum_i w_i v_i / sum_i w_i``: eq. 17's ``1/||w||`` read as the L1 norm (NOTES.md)."""
+  weights = _as_float(weights)
+  return jnp.sum(weights * values, axis=-1) / jnp.sum(weights, axis=-1)
+
+
+def force_index(jac, coupling, f_min, f_max, directions, weights, *, model: str = "projection",
+                bias=None):
+  """Force Index ``J_f(q) = (1/||w||_1) sum_i w_i max(z_i)`` (eq. 17), in newtons.
+
+  Args:
+    jac: (3, m) translational fingertip Jacobian.
+    coupling: (m, n) coupling matrix (metres).
+    f_min: scalar or (n,) minimal tendon forces (N).
+    f_max: scalar or (n,) maximal tendon forces (N).
+    directions: (r, 3) unit directions, ``D[0]`` the FMV.
+    weights: (r,) non-negative weights, not all zero.
+    model: ``"projection"`` (eq. 14) or ``"equilibrium"``; see :func:`peak_forces`.
+    bias: optional (m,) joint-torque bias.
+
+  Returns:
+    Scalar FI; directions with no hit contribute 0 (see :func:`peak_forces`).
+
+  References:
+    Li et al. 2024, eq. 17.
+  """
+  weights = _as_float(weights)
+  chex.assert_rank(weights, 1)
+  chex.assert_equal(weights.shape[0], jnp.shape(directions)[0])
+  z = peak_forces(jac, coupling, f_min, f_max, directions, model=model, bias=bias)
+  return weighted_mean(z, weights)
