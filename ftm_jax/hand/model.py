@@ -1,0 +1,279 @@
+"""Hands: an MJCF model plus a finger specification per finger, in one hand frame.
+
+``load_hand("shadow")`` loads the bundled Shadow Hand (``assets/mjcf/shadow_hand.xml`` with its spec);
+``load_hand(path)`` loads a user's spec file, which points at the user's MJCF.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import importlib.resources
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ftm_jax.errors import FtmError
+from ftm_jax.hand.spec_file import FingerEntry, HandSpecFile, read_spec
+from ftm_jax.metrics.spec import FingerSpec
+
+BUNDLED = {"shadow": "mjcf/shadow_hand.toml"}
+_SCALAR_JOINTS = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+
+
+@dataclass(frozen=True)
+class Finger:
+  """A finger of a hand.
+
+  Attributes:
+    name: finger name.
+    joint_names: joint names, proximal to distal (the order of q, of C's rows and of the limits).
+    spec: the core engine's :class:`FingerSpec` (coupling, limits, FMV, directions, weights).
+    qpos_adr: (m,) indices of the joints in the model's qpos.
+    dof_adr: (m,) indices of the joints in the model's qvel (rows of the Jacobian).
+    tip_body: body id the fingertip is fixed to.
+    tip_offset: (3,) fingertip position in that body's frame (m).
+  """
+  name: str
+  joint_names: tuple[str, ...]
+  spec: FingerSpec
+  qpos_adr: np.ndarray
+  dof_adr: np.ndarray
+  tip_body: int
+  tip_offset: np.ndarray
+
+  @property
+  def num_joints(self) -> int:
+    return len(self.joint_names)
+
+  @property
+  def q_min(self) -> np.ndarray:
+    return np.asarray(self.spec.q_min)
+
+  @property
+  def q_max(self) -> np.ndarray:
+    return np.asarray(self.spec.q_max)
+
+
+@dataclass(eq=False)
+class Hand:
+  """A hand: its compiled MuJoCo model, its fingers by name and its hand frame.
+
+  ``world = frame_rotation @ x_hand + frame_origin``; everything ftm_jax returns is in the hand frame.
+
+  Attributes:
+    name: hand name.
+    source: the spec file it was loaded from.
+    mjcf: the MJCF file.
+    mj_model: the compiled ``mujoco.MjModel``.
+    fingers: finger name -> :class:`Finger`, in spec order.
+    frame_rotation: (3, 3) hand-frame axes in world coordinates.
+    frame_origin: (3,) hand-frame origin in world coordinates.
+    qpos0: (nq,) reference configuration; joints outside the fingers stay there.
+    spec_text: the spec file's text, recorded in maps.
+  """
+  name: str
+  source: Path
+  mjcf: Path
+  mj_model: mujoco.MjModel
+  fingers: dict[str, Finger]
+  frame_rotation: np.ndarray
+  frame_origin: np.ndarray
+  qpos0: np.ndarray
+  spec_text: str = field(repr=False, default="")
+
+  @functools.cached_property
+  def mjx_model(self):
+    """The MJX model (collisions switched off: ftm_jax needs none)."""
+    from mujoco import mjx  # imported here: loading a hand needs no JAX device
+    m = _kinematic_copy(self.mj_model)
+    return mjx.put_model(m)
+
+  def finger(self, name: str) -> Finger:
+    if name not in self.fingers:
+      raise FtmError(f"unknown finger {name!r}; this hand has {list(self.fingers)}",
+                     source=self.source)
+    return self.fingers[name]
+
+  def __repr__(self):
+    return f"Hand({self.name!r}, fingers={list(self.fingers)}, mjcf={str(self.mjcf)!r})"
+
+
+def _kinematic_copy(m: mujoco.MjModel) -> mujoco.MjModel:
+  """A copy of ``m`` without collisions (MJX refuses some geom pairs, and no step here needs them)."""
+  out = copy.deepcopy(m)
+  out.geom_contype[:] = 0
+  out.geom_conaffinity[:] = 0
+  return out
+
+
+def bundled_spec_path(name: str) -> Path:
+  """Path of a bundled hand's spec (works for editable and normal installs)."""
+  if name not in BUNDLED:
+    raise FtmError(f"unknown bundled hand {name!r}; bundled: {sorted(BUNDLED)}")
+  res = importlib.resources.files("ftm_jax.assets").joinpath(BUNDLED[name])
+  return Path(str(res))
+
+
+def _name2id(m, kind, name):
+  return mujoco.mj_name2id(m, kind, name)
+
+
+def _ancestors(m, body) -> list[int]:
+  chain = [body]
+  while body != 0:
+    body = int(m.body_parentid[body])
+    chain.append(body)
+  return chain  # body, parent, ..., world
+
+
+def _actuator_torque_limits(m, joint_ids, path, finger):
+  """Per-joint torque limits from the MJCF actuators acting on each joint (torque_from="actuators").
+
+  An actuator on a joint contributes ``forcerange * gear``; one on a fixed tendon contributes
+  ``forcerange * gear * coef`` to each joint of the tendon (joints treated as independent, as the
+  paper does).
+  """
+  lo = np.zeros(len(joint_ids))
+  hi = np.zeros(len(joint_ids))
+  for a in range(m.nu):
+    if not m.actuator_forcelimited[a]:
+      continue
+    frc = m.actuator_forcerange[a]
+    gear = m.actuator_gear[a, 0]
+    trn, target = int(m.actuator_trntype[a]), int(m.actuator_trnid[a, 0])
+    contrib = {}
+    if trn == int(mujoco.mjtTrn.mjTRN_JOINT):
+      contrib[int(target)] = gear
+    elif trn == int(mujoco.mjtTrn.mjTRN_TENDON):
+      adr, num = m.tendon_adr[target], m.tendon_num[target]
+      for w in range(adr, adr + num):
+        if int(m.wrap_type[w]) == int(mujoco.mjtWrap.mjWRAP_JOINT):
+          contrib[int(m.wrap_objid[w])] = gear * m.wrap_prm[w]
+    for k, j in enumerate(joint_ids):
+      if j in contrib:
+        c = contrib[j]
+        lo[k] += min(frc[0] * c, frc[1] * c)
+        hi[k] += max(frc[0] * c, frc[1] * c)
+  missing = [k for k in range(len(joint_ids)) if not hi[k] > lo[k]]
+  if missing:
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, joint_ids[k]) for k in missing]
+    raise FtmError(f"no force-limited actuator drives joint(s) {names}", source=path,
+                   finger=finger, field="torque_from")
+  return lo, hi
+
+
+def _build_finger(m, entry: FingerEntry, path) -> Finger:
+  name = entry.name
+  jids = []
+  for j in entry.joints:
+    jid = _name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)
+    if jid < 0:
+      raise FtmError(f"unknown joint {j!r} (not in the MJCF)", source=path, finger=name,
+                     field="joints")
+    if int(m.jnt_type[jid]) not in _SCALAR_JOINTS:
+      raise FtmError(f"joint {j!r} is not a hinge or slide joint", source=path, finger=name,
+                     field="joints")
+    jids.append(jid)
+  if len(set(jids)) != len(jids):
+    raise FtmError("a joint is listed twice", source=path, finger=name, field="joints")
+  if entry.tip_site is not None:
+    sid = _name2id(m, mujoco.mjtObj.mjOBJ_SITE, entry.tip_site)
+    if sid < 0:
+      raise FtmError(f"unknown site {entry.tip_site!r} (not in the MJCF)", source=path,
+                     finger=name, field="tip")
+    tip_body = int(m.site_bodyid[sid])
+    tip_offset = np.array(m.site_pos[sid], dtype=np.float64) + entry.tip_offset
+  else:
+    tip_body = _name2id(m, mujoco.mjtObj.mjOBJ_BODY, entry.tip_body)
+    if tip_body < 0:
+      raise FtmError(f"unknown body {entry.tip_body!r} (not in the MJCF)", source=path,
+                     finger=name, field="tip")
+    tip_offset = entry.tip_offset
+  # one chain: root -> joint 1 -> ... -> joint m -> tip, with no unlisted joint in between
+  path_bodies = _ancestors(m, tip_body)[::-1]  # world ... tip
+  bodies = [int(m.jnt_bodyid[j]) for j in jids]
+  pos = []
+  for j, b in zip(entry.joints, bodies):
+    if b not in path_bodies:
+      raise FtmError(f"joint {j!r} does not move the fingertip (its body is not on the path from "
+                     "the root to the tip): the joints are not one chain to the tip", source=path,
+                     finger=name, field="joints")
+    pos.append(path_bodies.index(b))
+  if pos != sorted(pos):
+    raise FtmError(f"joints {list(entry.joints)} are not in order from the root to the tip",
+                   source=path, finger=name, field="joints")
+  between = set(path_bodies[pos[0]:])
+  for jid in range(m.njnt):
+    if int(m.jnt_bodyid[jid]) in between and jid not in jids:
+      other = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, jid)
+      raise FtmError(f"joint {other!r} lies on the chain to the tip but is not listed: the joints "
+                     "are not one chain to the tip", source=path, finger=name, field="joints")
+  rng = np.array([m.jnt_range[j] for j in jids], dtype=np.float64)
+  limited = np.array([bool(m.jnt_limited[j]) for j in jids])
+  q_min = entry.q_min if entry.q_min is not None else rng[:, 0]
+  q_max = entry.q_max if entry.q_max is not None else rng[:, 1]
+  if (entry.q_min is None or entry.q_max is None) and not limited.all():
+    bad = [entry.joints[k] for k in np.flatnonzero(~limited)]
+    raise FtmError(f"joint(s) {bad} have no range in the MJCF; give q_min and q_max", source=path,
+                   finger=name, field="q_min")
+  f_min, f_max = entry.f_min, entry.f_max
+  if entry.actuation == "torque" and entry.torque_from == "actuators":
+    f_min, f_max = _actuator_torque_limits(m, jids, path, name)
+  spec = FingerSpec(entry.coupling, f_min, f_max, entry.fmv, entry.directions, entry.weights,
+                    q_min, q_max, actuation=entry.actuation, name=name, source=path)
+  return Finger(name=name, joint_names=entry.joints, spec=spec,
+                qpos_adr=np.array([m.jnt_qposadr[j] for j in jids]),
+                dof_adr=np.array([m.jnt_dofadr[j] for j in jids]),
+                tip_body=tip_body, tip_offset=np.asarray(tip_offset, np.float64))
+
+
+def hand_from_spec(spec: HandSpecFile) -> Hand:
+  """Compile a parsed spec's MJCF and build the :class:`Hand`."""
+  try:
+    m = mujoco.MjModel.from_xml_path(str(spec.mjcf))
+  except Exception as e:  # mujoco raises ValueError with the parser's message
+    raise FtmError(f"MuJoCo cannot load the MJCF {spec.mjcf}: {e}", source=spec.path,
+                   field="mjcf") from None
+  fingers = {name: _build_finger(m, entry, spec.path) for name, entry in spec.fingers.items()}
+  seen = {}
+  for f in fingers.values():
+    for j in f.joint_names:
+      if j in seen:
+        raise FtmError(f"joint {j!r} belongs to fingers {seen[j]!r} and {f.name!r}; fingers must "
+                       "not share joints", source=spec.path, finger=f.name, field="joints")
+      seen[j] = f.name
+  d = mujoco.MjData(m)
+  mujoco.mj_kinematics(m, d)
+  if spec.frame_body is not None:
+    bid = _name2id(m, mujoco.mjtObj.mjOBJ_BODY, spec.frame_body)
+    if bid < 0:
+      raise FtmError(f"unknown body {spec.frame_body!r} (not in the MJCF)", source=spec.path,
+                     field="frame.body")
+    rb, pb = d.xmat[bid].reshape(3, 3).copy(), d.xpos[bid].copy()
+  else:
+    rb, pb = np.eye(3), np.zeros(3)
+  return Hand(name=spec.name, source=spec.path, mjcf=spec.mjcf, mj_model=m, fingers=fingers,
+              frame_rotation=rb @ spec.frame_rotation, frame_origin=rb @ spec.frame_origin + pb,
+              qpos0=np.array(m.qpos0, dtype=np.float64),
+              spec_text=spec.path.read_text(encoding="utf-8"))
+
+
+def load_hand(name_or_path="shadow") -> Hand:
+  """Load a bundled hand by name (``"shadow"``) or a user's hand spec file by path.
+
+  Args:
+    name_or_path: a bundled hand's name, or the path of a TOML hand spec.
+
+  Returns:
+    The :class:`Hand`.
+
+  Raises:
+    FtmError: naming the file, the finger and the field for any problem with the spec or MJCF.
+  """
+  key = str(name_or_path)
+  if key in BUNDLED:
+    return hand_from_spec(read_spec(bundled_spec_path(key)))
+  return hand_from_spec(read_spec(Path(name_or_path)))

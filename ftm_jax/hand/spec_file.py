@@ -1,0 +1,259 @@
+"""The hand spec file (TOML): which MJCF, which joints make each finger, where each fingertip is, and
+each finger's coupling, force limits, FMV, directions and weights.
+
+Format (``schema = 1``)::
+
+    schema = 1
+    name = "my_hand"
+    mjcf = "my_hand.xml"                 # relative to this file
+
+    [frame]                              # the hand frame used for maps; all keys optional
+    body = "palm"                        # frame given relative to this body at the reference pose
+    rotation = [[1,0,0],[0,1,0],[0,0,1]] # columns: hand axes in that frame (x_body = R x_hand + o)
+    origin = [0, 0, 0]
+
+    [defaults]                           # any finger key, applied where a finger does not set it
+    f_min = 0.5
+    f_max = 100.0
+
+    [fingers.index]
+    joints = ["FFJ4", "FFJ3", "FFJ2", "FFJ1"]   # proximal to distal, one chain to the tip
+    tip = { site = "ff_tip" }                   # or { body = "ffdistal", offset = [0, 0, 0.026] }
+    coupling = "C4"                             # a preset (C4, C5) or an (m, n) matrix
+    moment_arm = 0.01                           # metres per unit entry of coupling (default 1)
+    f_min = 0.5                                 # N: scalar or one per tendon
+    f_max = 100.0
+    fmv = [0, 0, -1]                            # in the hand frame
+    directions = "paper"                        # eq. 27 rotated to the FMV, or
+                                                # { rings = 4, azimuths = 8 }, or a list of rows
+    weights = [2, 1, 1, 1, 1, 1, 1, 1, 1]       # default: eq. 28 for "paper", solid angles for rings
+    q_min = [...]                               # optional: default the MJCF joint ranges
+    q_max = [...]
+    actuation = "tendon"                        # or "torque": then no coupling, and
+    # torque_min = [...], torque_max = [...]    # N m per joint, or torque_from = "actuators"
+
+References:
+  Li et al. 2024, eqs. 25-31 (the presets).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ftm_jax.errors import FtmError
+from ftm_jax.metrics import presets
+from ftm_jax.metrics.directions import PAPER_WEIGHTS, hemisphere_directions
+
+SCHEMA = 1
+FINGER_KEYS = {
+    "joints", "tip", "coupling", "moment_arm", "f_min", "f_max", "fmv", "directions", "weights",
+    "q_min", "q_max", "actuation", "torque_min", "torque_max", "torque_from",
+}
+TOP_KEYS = {"schema", "name", "mjcf", "frame", "defaults", "fingers", "description"}
+
+
+@dataclass(frozen=True)
+class FingerEntry:
+  """One finger as written in the spec, with defaults applied; arrays not yet checked against MJCF."""
+  name: str
+  joints: tuple[str, ...]
+  tip_site: str | None
+  tip_body: str | None
+  tip_offset: np.ndarray
+  coupling: np.ndarray | None
+  f_min: Any
+  f_max: Any
+  fmv: np.ndarray
+  directions: np.ndarray
+  weights: np.ndarray
+  q_min: np.ndarray | None
+  q_max: np.ndarray | None
+  actuation: str
+  torque_from: str | None
+
+
+@dataclass(frozen=True)
+class HandSpecFile:
+  """A parsed hand spec."""
+  path: Path
+  name: str
+  mjcf: Path
+  frame_body: str | None
+  frame_rotation: np.ndarray
+  frame_origin: np.ndarray
+  fingers: dict[str, FingerEntry]
+  raw: dict = field(repr=False)
+
+
+def _err(msg, path, finger=None, fld=None):
+  return FtmError(msg, source=path, finger=finger, field=fld)
+
+
+def _array(value, path, finger, fld, shape=None, ndim=None):
+  try:
+    arr = np.asarray(value, dtype=np.float64)
+  except (TypeError, ValueError):
+    raise _err(f"expected numbers, got {value!r}", path, finger, fld) from None
+  if ndim is not None and arr.ndim != ndim:
+    raise _err(f"expected a {'list' if ndim == 1 else 'matrix (list of rows)'}, got {value!r}", path,
+               finger, fld)
+  if shape is not None and arr.shape != shape:
+    raise _err(f"expected shape {shape}, got {arr.shape}", path, finger, fld)
+  if not np.all(np.isfinite(arr)):
+    raise _err("expected finite numbers", path, finger, fld)
+  return arr
+
+
+def _rotation(value, path):
+  r = _array(value, path, None, "frame.rotation", shape=(3, 3))
+  if np.abs(r.T @ r - np.eye(3)).max() > 1e-6 or np.linalg.det(r) < 0:
+    raise _err("expected a proper rotation matrix (orthonormal, det +1)", path, None,
+               "frame.rotation")
+  return r
+
+
+def _directions(value, fmv, path, finger):
+  if isinstance(value, str):
+    if value != "paper":
+      raise _err(f"expected \"paper\", a table {{rings, azimuths}} or a list of rows, got {value!r}",
+                 path, finger, "directions")
+    return presets.paper_directions(fmv), PAPER_WEIGHTS.copy()
+  if isinstance(value, dict):
+    unknown = set(value) - {"rings", "azimuths"}
+    if unknown or "rings" not in value:
+      raise _err("expected a table with 'rings' (and optional 'azimuths')", path, finger,
+                 "directions")
+    d, w = hemisphere_directions(fmv, int(value["rings"]), int(value.get("azimuths", 4)))
+    return d, w
+  return _array(value, path, finger, "directions", ndim=2), None
+
+
+def _finger(name, table, defaults, path) -> FingerEntry:
+  if not isinstance(table, dict):
+    raise _err("expected a table", path, name)
+  merged = {**defaults, **table}
+  unknown = set(merged) - FINGER_KEYS
+  if unknown:
+    raise _err(f"unknown key(s) {sorted(unknown)}; expected some of {sorted(FINGER_KEYS)}", path,
+               name)
+  for key in ("joints", "tip", "fmv"):
+    if key not in merged:
+      raise _err("is required", path, name, key)
+  joints = merged["joints"]
+  if (not isinstance(joints, list) or not joints
+      or not all(isinstance(j, str) for j in joints)):
+    raise _err(f"expected a non-empty list of joint names, got {joints!r}", path, name, "joints")
+  tip = merged["tip"]
+  if not isinstance(tip, dict) or (("site" in tip) == ("body" in tip)):
+    raise _err("expected { site = \"...\" } or { body = \"...\", offset = [x, y, z] }", path, name,
+               "tip")
+  offset = _array(tip.get("offset", [0.0, 0.0, 0.0]), path, name, "tip.offset", shape=(3,))
+  fmv = _array(merged["fmv"], path, name, "fmv", shape=(3,))
+  norm = np.linalg.norm(fmv)
+  if norm == 0:
+    raise _err("must not be zero", path, name, "fmv")
+  fmv = fmv / norm
+  actuation = merged.get("actuation", "tendon")
+  if actuation not in ("tendon", "torque"):
+    raise _err(f"expected \"tendon\" or \"torque\", got {actuation!r}", path, name, "actuation")
+  m = len(joints)
+  coupling, torque_from = None, None
+  f_min, f_max = merged.get("f_min"), merged.get("f_max")
+  if actuation == "tendon":
+    if "coupling" not in merged:
+      raise _err("is required for a tendon-driven finger", path, name, "coupling")
+    c = merged["coupling"]
+    if isinstance(c, str):
+      if c not in presets.COUPLINGS:
+        raise _err(f"unknown preset {c!r}; expected one of {sorted(presets.COUPLINGS)} or a "
+                   "matrix", path, name, "coupling")
+      c = presets.COUPLINGS[c]
+    c = _array(c, path, name, "coupling", ndim=2)
+    if c.shape[0] != m:
+      raise _err(f"has {c.shape[0]} rows but the finger has {m} joints (one row per joint)", path,
+                 name, "coupling")
+    moment_arm = merged.get("moment_arm", 1.0)
+    if not isinstance(moment_arm, (int, float)) or moment_arm <= 0:
+      raise _err(f"expected a positive number (metres), got {moment_arm!r}", path, name,
+                 "moment_arm")
+    coupling = float(moment_arm) * c
+    for key, val in (("f_min", f_min), ("f_max", f_max)):
+      if val is None:
+        raise _err("is required for a tendon-driven finger", path, name, key)
+  else:
+    torque_from = merged.get("torque_from")
+    if torque_from is not None and torque_from != "actuators":
+      raise _err(f"expected \"actuators\", got {torque_from!r}", path, name, "torque_from")
+    if torque_from is None:
+      for key in ("torque_min", "torque_max"):
+        if key not in merged:
+          raise _err("is required for a torque-driven finger (or torque_from = \"actuators\")",
+                     path, name, key)
+      f_min = _array(merged["torque_min"], path, name, "torque_min", shape=(m,))
+      f_max = _array(merged["torque_max"], path, name, "torque_max", shape=(m,))
+    coupling = np.eye(m)
+  d, w_default = _directions(merged.get("directions", "paper"), fmv, path, name)
+  if "weights" in merged:
+    w = _array(merged["weights"], path, name, "weights", ndim=1)
+  elif w_default is not None:
+    w = w_default
+  else:
+    raise _err("is required when directions are given as rows", path, name, "weights")
+  q_min = _array(merged["q_min"], path, name, "q_min", shape=(m,)) if "q_min" in merged else None
+  q_max = _array(merged["q_max"], path, name, "q_max", shape=(m,)) if "q_max" in merged else None
+  return FingerEntry(
+      name=name, joints=tuple(joints), tip_site=tip.get("site"), tip_body=tip.get("body"),
+      tip_offset=offset, coupling=coupling, f_min=f_min, f_max=f_max, fmv=fmv, directions=d,
+      weights=w, q_min=q_min, q_max=q_max, actuation=actuation, torque_from=torque_from)
+
+
+def read_spec(path) -> HandSpecFile:
+  """Parse and check a hand spec file (everything that can be checked without the MJCF).
+
+  Raises:
+    FtmError: naming the file, the finger and the field, for a missing or malformed file, an
+      unknown key, a missing field or a value of the wrong type or shape.
+  """
+  path = Path(path)
+  if not path.is_file():
+    raise _err("hand spec file not found", path)
+  try:
+    raw = tomllib.loads(path.read_text(encoding="utf-8"))
+  except tomllib.TOMLDecodeError as e:
+    raise _err(f"malformed TOML: {e}", path) from None
+  except UnicodeDecodeError:
+    raise _err("not a text (UTF-8) file", path) from None
+  unknown = set(raw) - TOP_KEYS
+  if unknown:
+    raise _err(f"unknown top-level key(s) {sorted(unknown)}; expected some of {sorted(TOP_KEYS)}",
+               path)
+  schema = raw.get("schema", SCHEMA)
+  if schema != SCHEMA:
+    raise _err(f"schema {schema!r} is not supported (this ftm_jax reads schema {SCHEMA})", path,
+               fld="schema")
+  if "mjcf" not in raw or not isinstance(raw["mjcf"], str):
+    raise _err("is required: the MJCF file, relative to the spec", path, fld="mjcf")
+  mjcf = (path.parent / raw["mjcf"]).resolve()
+  if not mjcf.is_file():
+    raise _err(f"MJCF file not found: {mjcf}", path, fld="mjcf")
+  frame = raw.get("frame", {})
+  if not isinstance(frame, dict) or set(frame) - {"body", "rotation", "origin"}:
+    raise _err("expected a table with optional keys body, rotation, origin", path, fld="frame")
+  rot = _rotation(frame["rotation"], path) if "rotation" in frame else np.eye(3)
+  origin = (_array(frame["origin"], path, None, "frame.origin", shape=(3,))
+            if "origin" in frame else np.zeros(3))
+  defaults = raw.get("defaults", {})
+  if not isinstance(defaults, dict):
+    raise _err("expected a table", path, fld="defaults")
+  fingers_raw = raw.get("fingers")
+  if not isinstance(fingers_raw, dict) or not fingers_raw:
+    raise _err("expected at least one [fingers.NAME] table", path, fld="fingers")
+  fingers = {name: _finger(name, table, defaults, path) for name, table in fingers_raw.items()}
+  return HandSpecFile(path=path.resolve(), name=str(raw.get("name", path.stem)), mjcf=mjcf,
+                      frame_body=frame.get("body"), frame_rotation=rot, frame_origin=origin,
+                      fingers=fingers, raw=raw)
