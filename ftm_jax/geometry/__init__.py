@@ -15,11 +15,12 @@ from ftm_jax.geometry.zonotope import (
     inscribed_radius,
     linear_image,
     ray_length,
+    ray_lengths,
     shift,
     support,
 )
 
 __all__ = [
     "HalfSpaces", "Ray", "Zonotope", "box_zonotope", "contains_origin", "facets", "facets_3d",
-    "facets_nd", "inscribed_radius", "linear_image", "ray_length", "shift", "support",
+    "facets_nd", "inscribed_radius", "linear_image", "ray_length", "ray_lengths", "shift", "support",
 ]

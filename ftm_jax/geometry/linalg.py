@@ -17,6 +17,17 @@ import math
 import jax.numpy as jnp
 
 
+def mm(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+  """``a @ b`` for tiny matrices as a broadcast multiply-sum, which XLA fuses into one loop nest.
+
+  Batched tiny ``dot_general``s (3x4 times 4x8, say) are slow on XLA:CPU under ``vmap``; this form
+  is plain elementwise arithmetic plus a reduction.
+  """
+  if b.ndim == 1:
+    return jnp.sum(a * b, axis=-1)
+  return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+
 def det3(a: jnp.ndarray) -> jnp.ndarray:
   """Determinant of a (..., 3, 3) matrix by the rule of Sarrus."""
   return (a[..., 0, 0] * (a[..., 1, 1] * a[..., 2, 2] - a[..., 1, 2] * a[..., 2, 1])

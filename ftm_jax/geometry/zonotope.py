@@ -76,7 +76,7 @@ def box_zonotope(coupling: jnp.ndarray, f_min, f_max, bias=None) -> Zonotope:
 
 def linear_image(a: jnp.ndarray, z: Zonotope) -> Zonotope:
   """The image ``A Z`` of a zonotope under a linear map ``A`` (k, d)."""
-  return Zonotope(a @ z.center, a @ z.generators)
+  return Zonotope(linalg.mm(a, z.center), linalg.mm(a, z.generators))
 
 
 def support(z: Zonotope, a: jnp.ndarray) -> jnp.ndarray:
@@ -86,6 +86,36 @@ def support(z: Zonotope, a: jnp.ndarray) -> jnp.ndarray:
 
 def _rtol(dtype) -> float:
   return 1000.0 * float(jnp.finfo(dtype).eps)
+
+
+def _facets_3d(z: Zonotope) -> HalfSpaces:
+  """Facets in R^3 from pairs i < j of generators, built from static slices (no gathers, no tiny
+  matmuls, which are slow under ``vmap`` on XLA:CPU): ``a_ij = g_i x g_j``."""
+  g = z.generators
+  n = g.shape[1]
+  blocks = []
+  for i in range(n - 1):
+    gi, rest = g[:, i:i + 1], g[:, i + 1:]
+    blocks.append(jnp.stack([gi[1] * rest[2] - gi[2] * rest[1],
+                             gi[2] * rest[0] - gi[0] * rest[2],
+                             gi[0] * rest[1] - gi[1] * rest[0]], axis=0))
+  a = jnp.concatenate(blocks, axis=1)  # (3, S), S = n (n - 1) / 2, pairs in lexicographic order
+  gsq = jnp.sum(g * g, axis=0)
+  gprod = jnp.concatenate([gsq[i] * gsq[i + 1:] for i in range(n - 1)])
+  sq = jnp.sum(a * a, axis=0)
+  valid = sq > (_rtol(g.dtype) ** 2) * gprod
+  inv = jnp.where(valid, 1.0 / jnp.sqrt(jnp.where(valid, sq, 1.0)), 0.0)
+  unit = a * inv[None, :]
+  unit = unit.at[0].set(jnp.where(valid, unit[0], 1.0))  # arbitrary unit normal where masked
+  dots = unit[0][:, None] * g[0][None, :] + unit[1][:, None] * g[1][None, :] \
+      + unit[2][:, None] * g[2][None, :]  # (S, n)
+  spread = jnp.sum(jnp.abs(dots), axis=-1)
+  centre = unit[0] * z.center[0] + unit[1] * z.center[1] + unit[2] * z.center[2]
+  return HalfSpaces(
+      normals=jnp.concatenate([unit.T, -unit.T], axis=0),
+      offsets=jnp.concatenate([spread + centre, spread - centre], axis=0),
+      valid=jnp.concatenate([valid, valid], axis=0),
+  )
 
 
 def facets(z: Zonotope) -> HalfSpaces:
@@ -100,11 +130,13 @@ def facets(z: Zonotope) -> HalfSpaces:
     z: zonotope with d-dimensional centre and n >= d-1 generators.
 
   Returns:
-    HalfSpaces with ``K = 2 C(n, d-1)`` rows: the first half for the normals ``+a``, the second
-    for ``-a``.
+    HalfSpaces with ``K = 2 C(n, d-1)`` rows: the normals ``+a`` of the subsets in lexicographic
+    order, then ``-a``.
   """
   g = z.generators
   d, n = g.shape
+  if d == 3:
+    return _facets_3d(z)
   idx = linalg.subsets(n, d - 1)  # (S, d-1)
   sub = jnp.moveaxis(g[:, idx], 0, 1)  # (S, d, d-1)
   raw = linalg.generalized_cross(sub)  # (S, d)
@@ -136,7 +168,7 @@ def facets_nd(z: Zonotope) -> HalfSpaces:
 
 def shift(h: HalfSpaces, offset: jnp.ndarray) -> HalfSpaces:
   """The half-spaces of ``P + offset`` from those of ``P``: ``h_k -> h_k + a_k . offset``."""
-  return h._replace(offsets=h.offsets + h.normals @ offset)
+  return h._replace(offsets=h.offsets + linalg.mm(h.normals, offset))
 
 
 class Ray(NamedTuple):
@@ -151,33 +183,42 @@ class Ray(NamedTuple):
   hit: jnp.ndarray
 
 
-def ray_length(h: HalfSpaces, direction: jnp.ndarray) -> Ray:
-  """Ray shooting from the origin: the largest z >= 0 with ``z * direction`` in the polytope.
+def ray_lengths(h: HalfSpaces, directions: jnp.ndarray) -> Ray:
+  """Ray shooting from the origin along each row of ``directions`` (r, d): the largest z >= 0 with
+  ``z * d`` in the polytope.
 
   ``max{z >= 0 : a_k . (z d) <= h_k  for all k}``: facets ahead of the ray (``a.d > 0``) bound z from
   above by ``h/(a.d)``, facets behind it (``a.d < 0``) bound it from below, facets parallel to it
-  require ``h >= 0``. The result is the upper bound where the bounds are consistent. The direction need
-  not be unit: the answer is in units of its length.
+  require ``h >= 0``. The result is the upper bound where the bounds are consistent. Directions need
+  not be unit: the answer is in units of their length.
 
   Args:
     h: H-representation of the polytope.
-    direction: (d,) direction.
+    directions: (r, d) directions.
 
   Returns:
-    A :class:`Ray` with scalar ``length`` and ``hit``.
+    A :class:`Ray` with (r,) ``length`` and ``hit``.
   """
-  ad = h.normals @ direction
-  ahead = h.valid & (ad > 0)
-  behind = h.valid & (ad < 0)
-  level = h.valid & (ad == 0)
+  ad = jnp.sum(directions[:, None, :] * h.normals[None, :, :], axis=-1)  # (r, K)
+  valid = h.valid[None, :]
+  off = h.offsets[None, :]
+  ahead = valid & (ad > 0)
+  behind = valid & (ad < 0)
+  level = valid & (ad == 0)
   inf = jnp.asarray(jnp.inf, ad.dtype)
-  upper = jnp.min(jnp.where(ahead, h.offsets / jnp.where(ahead, ad, 1.0), inf))
-  lower = jnp.max(jnp.where(behind, h.offsets / jnp.where(behind, ad, 1.0), -inf))
+  upper = jnp.min(jnp.where(ahead, off / jnp.where(ahead, ad, 1.0), inf), axis=-1)
+  lower = jnp.max(jnp.where(behind, off / jnp.where(behind, ad, 1.0), -inf), axis=-1)
   lower = jnp.maximum(lower, 0.0)
-  level_ok = jnp.all(jnp.where(level, h.offsets >= 0, True))
+  level_ok = jnp.all(jnp.where(level, off >= 0, True), axis=-1)
   hit = jnp.isfinite(upper) & (upper >= lower) & level_ok
   length = jnp.where(hit, jnp.where(jnp.isfinite(upper), upper, 0.0), 0.0)
   return Ray(length, hit)
+
+
+def ray_length(h: HalfSpaces, direction: jnp.ndarray) -> Ray:
+  """Ray shooting along one direction (d,); see :func:`ray_lengths`. Returns scalar length and hit."""
+  r = ray_lengths(h, direction[None, :])
+  return Ray(r.length[0], r.hit[0])
 
 
 def inscribed_radius(h: HalfSpaces) -> jnp.ndarray:

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ftm_jax.hand import mjx_import
 from ftm_jax.hand.model import Finger, Hand
 
 
@@ -50,8 +51,7 @@ def _index(f: Finger) -> _FingerIndex:
 
 
 def _mjx():
-  from mujoco import mjx
-  return mjx
+  return mjx_import.mjx()
 
 
 def kinematics_from_qpos(mx, qpos, fingers: tuple[_FingerIndex, ...], frame_rotation, frame_origin,

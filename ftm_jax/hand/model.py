@@ -87,9 +87,8 @@ class Hand:
   @functools.cached_property
   def mjx_model(self):
     """The MJX model (collisions switched off: ftm_jax needs none)."""
-    from mujoco import mjx  # imported here: loading a hand needs no JAX device
-    m = _kinematic_copy(self.mj_model)
-    return mjx.put_model(m)
+    from ftm_jax.hand.mjx_import import mjx  # imported here: loading a hand needs no JAX device
+    return mjx().put_model(_kinematic_copy(self.mj_model))
 
   def finger(self, name: str) -> Finger:
     if name not in self.fingers:

@@ -1,1 +1,7 @@
-"""."""
+"""Workspace maps: voxelized FtM assessment per finger (paper Sec. III-E, IV)."""
+
+from ftm_jax.maps.build import Grid, build_map, dls_step, make_grid, workspace_bounds
+from ftm_jax.maps.ftm_map import FtmMap, load_map, load_maps, save_maps, trilinear
+
+__all__ = ["FtmMap", "Grid", "build_map", "dls_step", "load_map", "load_maps", "make_grid",
+           "save_maps", "trilinear", "workspace_bounds"]

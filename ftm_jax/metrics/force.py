@@ -34,8 +34,44 @@ def _as_float(x):
   return jnp.asarray(x, dtype=jnp.result_type(float))
 
 
+def _thin_qr(jac: jnp.ndarray):
+  """Unrolled thin QR ``J^T = Q R`` of a (3, m) J by Gram-Schmidt applied twice.
+
+  Returns:
+    ``(qt, r, ok)``: ``qt = Q^T`` (3, m) with orthonormal rows (a row is 0 where J has no component
+    beyond the previous rows), ``r`` (3, 3) upper triangular, and ``ok`` False where ``J J^T``
+    is singular to working precision (``det(J J^T) = det(R)^2 <= 10 eps (tr(J J^T)/3)^3``).
+    Everything stays finite, with finite derivatives, also for rank-deficient J.
+  """
+  eps = jnp.finfo(jac.dtype).eps
+  sq_norm = jnp.sum(jac * jac)  # tr(J J^T)
+  zero = jnp.zeros((), jac.dtype)
+  q, r = [], [[zero] * 3 for _ in range(3)]  # row k of J = sum_j r[j][k] q_j
+  for k in range(3):
+    v = jac[k]
+    coef = [zero] * k
+    for _ in range(2):  # "twice is enough": Q orthonormal to working precision
+      for j in range(k):
+        c = jnp.sum(q[j] * v)
+        v = v - c * q[j]
+        coef[j] = coef[j] + c
+    n2 = jnp.sum(v * v)
+    pos = n2 > 100.0 * eps * eps * sq_norm  # more than rounding noise
+    nrm = jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
+    q.append(jnp.where(pos, v, 0.0) / jnp.where(pos, nrm, 1.0))
+    for j in range(k):
+      r[j][k] = coef[j]
+    r[k][k] = nrm
+  det = (r[0][0] * r[1][1] * r[2][2]) ** 2
+  ok = det > 10.0 * eps * (sq_norm / 3.0) ** 3
+  return jnp.stack(q), jnp.stack([jnp.stack(row) for row in r]), ok
+
+
 def pinv_transpose(jac: jnp.ndarray):
-  """``J^{+T} = (J J^T)^{-1} J`` for a full-row-rank (3, m) J, by the closed-form 3x3 inverse.
+  """``J^{+T} = (J J^T)^{-1} J = R^{-1} Q^T`` for a full-row-rank (3, m) J, from ``J^T = Q R``.
+
+  The QR route keeps the error at ~``cond(J) eps``; inverting ``J J^T`` would square the condition
+  number (relative errors ~1e-7 at ``cond(J) = 1e5`` in float64).
 
   Args:
     jac: (3, m) translational Jacobian.
@@ -44,12 +80,12 @@ def pinv_transpose(jac: jnp.ndarray):
     ``(A, ok)``: A (3, m) with ``A^T = J^+``, and ``ok`` False where ``J J^T`` is singular to working
     precision (``det(J J^T) <= 10 eps (tr(J J^T)/3)^3``); A is then finite but meaningless.
   """
-  gram = jac @ jac.T
-  det = linalg.det3(gram)
-  scale = (jnp.trace(gram) / 3.0) ** 3
-  ok = det > 10.0 * jnp.finfo(gram.dtype).eps * scale
-  inv = linalg.adjugate3(gram) / jnp.where(ok, det, 1.0)
-  return inv @ jac, ok
+  qt, r, ok = _thin_qr(jac)
+  diag = [jnp.where(ok, r[k, k], 1.0) for k in range(3)]
+  a2 = qt[2] / diag[2]  # back substitution for R A = Q^T
+  a1 = (qt[1] - r[1, 2] * a2) / diag[1]
+  a0 = (qt[0] - r[0, 1] * a1 - r[0, 2] * a2) / diag[0]
+  return jnp.stack([a0, a1, a2]), ok
 
 
 def _check(jac, coupling, directions):
@@ -95,16 +131,19 @@ def peak_forces(jac, coupling, f_min, f_max, directions, *, model: str = "projec
   jac, coupling, directions = _as_float(jac), _as_float(coupling), _as_float(directions)
   _check(jac, coupling, directions)
   if model == "projection":
-    a, ok = pinv_transpose(jac)
+    # P = J^{+T} P_tau = R^{-1} W with W = Q^T P_tau (J^T = Q R), and z d in P iff z (R d) in W.
+    # Shooting along R d in W keeps the error at ~cond(J) eps; the facets of J^{+T} P_tau itself
+    # (generators nearly parallel when J is near-singular) would lose ~cond(J)^2 eps.
+    qt, r, ok = _thin_qr(jac)
     p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
-    h = zt.facets(zt.linear_image(a, p_tau))
-    rays = jax.vmap(lambda d: zt.ray_length(h, d))(directions)
+    h = zt.facets(zt.linear_image(qt, p_tau))
+    rays = zt.ray_lengths(h, linalg.mm(directions, r.T))  # rows R d
     hit = rays.hit & ok
   elif model == "equilibrium":
     h = torque_facets(coupling, f_min, f_max)
     if bias is not None:
       h = zt.shift(h, -_as_float(bias))
-    rays = jax.vmap(lambda d: zt.ray_length(h, jac.T @ d))(directions)
+    rays = zt.ray_lengths(h, linalg.mm(directions, jac))
     hit = rays.hit
   else:
     raise ValueError(f"model must be one of {MODELS}, got {model!r}")

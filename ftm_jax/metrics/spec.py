@@ -75,7 +75,7 @@ class FingerSpec:
 
   Validated on construction (with concrete values): shapes agree; ``0 <= f_min < f_max`` for tendons;
   unit FMV equal to ``D[0]``; unit directions with ``d0 . d_i >= 0`` (the FMV half-space of eq. 15);
-  weights >= 0 and not all 0; ``q_min < q_max``; C's columns positively span R^m and the origin lies
+  weights >= 0 and not all 0; ``q_min < q_max``; C's columns positively span R^m (tendons) and the origin lies
   strictly inside ``P_tau`` (the finger can hold any small torque). ``actuation="torque"`` describes a
   torque-driven finger (paper Sec. VI): C is the identity and the limits are joint torques (N m), which
   may be negative.
@@ -163,7 +163,10 @@ class FingerSpec:
               name)
     if not (arrays["q_min"] < arrays["q_max"]).all():
       _fail("q_min must be < q_max for every joint", "q_max", source, name)
-    if not _spans_all_torques(c):
+    # Tendons pull only, so their columns must positively span R^m; bilateral joint torques
+    # (actuation="torque", C the identity) span every direction once 0 is inside the limits, which
+    # the origin check below enforces.
+    if actuation == "tendon" and not _spans_all_torques(c):
       _fail("the coupling cannot produce every joint torque direction (its columns do not "
             "positively span R^m)", "coupling", source, name)
     if _origin_margin(c, fmin, fmax) <= 0:

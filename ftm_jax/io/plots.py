@@ -1,0 +1,138 @@
+"""Pictures of FtM maps: the paper's Fig. 5 slices and a Fig. 6-style 3D view of all fingers.
+
+Imports matplotlib (the ``plots`` extra); nothing in the core imports this module.
+
+References:
+  Li et al. 2024, Figs. 5 and 6.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ftm_jax.maps.ftm_map import FtmMap
+
+PANELS = (("fi", "FI (eq. 17)", "N"), ("dmi", "DMI (eq. 20)", "-"),
+          ("fi_dmi", "FI x DMI", "N"), ("jli", "JLI (eq. 23)", "-"), ("ftm", "FtM (eq. 24)", "N"))
+AXES = "XYZ"
+
+
+def _mpl():
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  return plt
+
+
+def default_slice(m: FtmMap) -> tuple[int, int]:
+  """(axis, index): across the grid's thinnest axis, the layer with the most reachable voxels."""
+  extent = [np.any(m.reachable, axis=tuple(a for a in range(3) if a != ax)).sum() for ax in range(3)]
+  axis = int(np.argmin(extent))
+  counts = m.reachable.sum(axis=tuple(a for a in range(3) if a != axis))
+  return axis, int(np.argmax(counts))
+
+
+def _field(m: FtmMap, name: str) -> np.ndarray:
+  return m.fi * m.dmi if name == "fi_dmi" else getattr(m, name)
+
+
+def slice_figure(m: FtmMap, path, *, axis: int | None = None, index: int | None = None,
+                 title: str | None = None) -> Path:
+  """The paper's Fig. 5 (II)-(VI): one slice of FI, DMI, FI*DMI, JLI and FtM, with colour bars.
+
+  Args:
+    m: the map.
+    path: PNG to write.
+    axis: axis normal to the slice (0 = X, 1 = Y, 2 = Z); default :func:`default_slice`.
+    index: layer along that axis.
+    title: figure title.
+
+  Returns:
+    The path written.
+  """
+  plt = _mpl()
+  if axis is None or index is None:
+    a0, i0 = default_slice(m)
+    axis = a0 if axis is None else axis
+    index = i0 if index is None else index
+  plane = [a for a in range(3) if a != axis]
+  coord = m.origin[axis] + m.voxel_size * index
+  extent = []
+  for a in plane:
+    lo = (m.origin[a] - m.voxel_size / 2) * 1000
+    extent += [lo, lo + m.shape[a] * m.voxel_size * 1000]
+  fig, axs = plt.subplots(1, len(PANELS), figsize=(4.0 * len(PANELS), 3.8), constrained_layout=True)
+  reach = np.take(m.reachable, index, axis=axis)
+  for ax, (name, label, unit) in zip(axs, PANELS):
+    data = np.take(_field(m, name), index, axis=axis).astype(float)
+    data = np.where(reach, data, np.nan)
+    # colour scale clipped at the 99th percentile: a few near-singular voxels have very large FI
+    vmax = float(np.nanpercentile(data, 99)) if reach.any() else None
+    im = ax.imshow(data.T, origin="lower", extent=extent, cmap="viridis", aspect="equal",
+                   interpolation="nearest", vmin=0, vmax=vmax)
+    ax.set_xlabel(f"{AXES[plane[0]]} (mm)")
+    ax.set_ylabel(f"{AXES[plane[1]]} (mm)")
+    if reach.any():
+      vals = data[reach]
+      ax.set_title(f"{label}\n[{np.nanmin(vals):.3g}, {np.nanmax(vals):.3g}] {unit}", fontsize=10)
+    else:
+      ax.set_title(label, fontsize=10)
+    fig.colorbar(im, ax=ax, shrink=0.8, label=f"{unit} (scale clipped at 99th percentile)")
+  fig.suptitle(title or f"{m.finger}: slice {AXES[axis]} = {coord * 1000:.1f} mm "
+               f"({m.num_reachable} reachable voxels, {m.voxel_size * 1000:g} mm)")
+  path = Path(path)
+  path.parent.mkdir(parents=True, exist_ok=True)
+  fig.savefig(path, dpi=110)
+  plt.close(fig)
+  return path
+
+
+def hand_figure(maps: dict, path, *, field: str = "ftm", max_points: int = 20000,
+                title: str | None = None, extra=None) -> Path:
+  """Fig. 6-style 3D view: every finger's reachable voxels coloured by a field (shared colour bar).
+
+  Args:
+    maps: finger name -> FtmMap, all in one hand frame.
+    path: PNG to write.
+    field: ``ftm`` (default), ``fi``, ``dmi`` or ``jli``.
+    max_points: voxels drawn per finger at most (an even subsample).
+    title: figure title.
+    extra: optional callable ``extra(ax3d)`` drawing more (e.g. an object and contacts).
+
+  Returns:
+    The path written.
+  """
+  plt = _mpl()
+  fig = plt.figure(figsize=(9, 7), constrained_layout=True)
+  ax = fig.add_subplot(projection="3d")
+  vmax = max(float(_field(m, field)[m.reachable].max()) for m in maps.values() if m.num_reachable)
+  sc = None
+  for name, m in maps.items():
+    pts = m.centers()[m.reachable] * 1000
+    vals = _field(m, field)[m.reachable]
+    if len(pts) > max_points:
+      sel = np.linspace(0, len(pts) - 1, max_points).astype(int)
+      pts, vals = pts[sel], vals[sel]
+    sc = ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=vals, s=2, cmap="viridis", vmin=0,
+                    vmax=vmax, alpha=0.5, depthshade=False)
+    top = pts[np.argmax(vals)] if len(vals) else None
+    if top is not None:
+      ax.text(*top, name, fontsize=9)
+  if extra is not None:
+    extra(ax)
+  ax.set_xlabel("X (mm)")
+  ax.set_ylabel("Y (mm)")
+  ax.set_zlabel("Z (mm)")
+  ax.set_box_aspect((1, 1, 1))
+  ax.view_init(elev=20, azim=-60)
+  if sc is not None:
+    unit = "N" if field in ("ftm", "fi") else "-"
+    fig.colorbar(sc, ax=ax, shrink=0.6, label=f"{field.upper()} ({unit})")
+  ax.set_title(title or f"{field.upper()} over every finger's workspace (hand frame)")
+  path = Path(path)
+  path.parent.mkdir(parents=True, exist_ok=True)
+  fig.savefig(path, dpi=110)
+  plt.close(fig)
+  return path

@@ -1,0 +1,42 @@
+"""Plain-text reports: the per-finger summary table and a terminal progress bar."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+
+def summary_table(rows: list[dict]) -> str:
+  """Format :meth:`FtmMap.summary` rows as an aligned text table."""
+  head = ["finger", "voxels", "candidates", "FI (N)", "DMI", "JLI", "FtM (N)", "time (s)"]
+  lines = []
+  for r in rows:
+    rng = lambda k, f: f"{r[k][0]:{f}} - {r[k][1]:{f}}"
+    lines.append([r["finger"], str(r["voxels"]), str(r["candidates"]), rng("fi", ".2f"),
+                  rng("dmi", ".3f"), rng("jli", ".3f"), rng("ftm", ".2f"), f"{r['seconds']:.2f}"])
+  widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(head)]
+  fmt = lambda cells: "  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in
+                                enumerate(zip(cells, widths)))
+  return "\n".join([fmt(head), fmt(["-" * w for w in widths])] + [fmt(line) for line in lines])
+
+
+class ProgressBar:
+  """A text progress bar on stderr, usable as ``build_map(progress=...)`` callback."""
+
+  def __init__(self, label: str = "", width: int = 30, stream=None):
+    self.label = label
+    self.width = width
+    self.stream = stream or sys.stderr
+    self.start = time.perf_counter()
+    self.enabled = True
+
+  def __call__(self, done, total):
+    done, total = int(done), int(total)
+    frac = done / max(total, 1)
+    bar = "#" * int(round(frac * self.width))
+    elapsed = time.perf_counter() - self.start
+    self.stream.write(f"\r{self.label} [{bar:<{self.width}}] {done}/{total} chunks "
+                      f"{elapsed:6.1f} s")
+    if done >= total:
+      self.stream.write("\n")
+    self.stream.flush()

@@ -1,0 +1,235 @@
+"""FtmMap: a finger's voxelized assessment (paper Sec. III-E, Fig. 1), its file format and queries.
+
+Voxel ``(i, j, k)`` is the cube of side ``voxel_size`` centred at ``origin + voxel_size * (i, j, k)`` in
+the hand frame. Unreachable voxels (no candidate configuration put the fingertip there) have
+``reachable == False`` and every metric 0, ``q`` 0: masked, never NaN.
+
+File format: one ``.npz`` holding the arrays and a ``metadata`` entry, a JSON string with
+``schema`` (:data:`SCHEMA`), units, the grid, and the hand spec the map was made from.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ftm_jax.errors import FtmError
+
+SCHEMA = 1
+ARRAYS = ("reachable", "q", "fi", "dmi", "jli", "ftm", "radius", "peak_forces", "counts")
+QUERY_FIELDS = ("ftm", "fi", "dmi", "jli", "radius")
+UNITS = {"position": "m", "fi": "N", "peak_forces": "N", "ftm": "N", "dmi": "1", "jli": "1",
+         "radius": "m/s^2", "q": "rad (or m for slide joints)", "voxel_size": "m"}
+
+
+@dataclass(frozen=True, eq=False)
+class FtmMap:
+  """One finger's assessment map.
+
+  Attributes:
+    finger: finger name.
+    joint_names: the finger's joints, the order of ``q``'s last axis.
+    origin: (3,) centre of voxel (0, 0, 0), hand frame (m).
+    voxel_size: voxel edge (m).
+    reachable: (nx, ny, nz) bool.
+    q: (nx, ny, nz, m) best configuration per voxel.
+    fi: (nx, ny, nz) Force Index of that configuration (N), eq. 17.
+    dmi: (nx, ny, nz) normalised DMI ``R / r_max``, eq. 20.
+    jli: (nx, ny, nz) Joint Limits Index, eq. 23.
+    ftm: (nx, ny, nz) Fingertip Manipulability (N), eq. 24.
+    radius: (nx, ny, nz) ``R(P_acc)`` (m/s^2).
+    peak_forces: (nx, ny, nz, r) peak force along each direction (N).
+    counts: (nx, ny, nz) candidate configurations whose tip fell in the voxel.
+    r_max: the R_max of eq. 20 (largest R over all candidates of the finger).
+    directions: (r, 3) the direction set, hand frame.
+    weights: (r,) its weights.
+    metadata: method, candidates, key, dtype, hand name and spec text, units, timings.
+  """
+  finger: str
+  joint_names: tuple[str, ...]
+  origin: np.ndarray
+  voxel_size: float
+  reachable: np.ndarray
+  q: np.ndarray
+  fi: np.ndarray
+  dmi: np.ndarray
+  jli: np.ndarray
+  ftm: np.ndarray
+  radius: np.ndarray
+  peak_forces: np.ndarray
+  counts: np.ndarray
+  r_max: float
+  directions: np.ndarray
+  weights: np.ndarray
+  metadata: dict = field(default_factory=dict)
+
+  @property
+  def shape(self) -> tuple[int, int, int]:
+    return tuple(int(s) for s in self.reachable.shape)
+
+  @property
+  def num_reachable(self) -> int:
+    return int(np.count_nonzero(self.reachable))
+
+  def centers(self) -> np.ndarray:
+    """(nx, ny, nz, 3) voxel centres in the hand frame."""
+    idx = np.stack(np.meshgrid(*[np.arange(s) for s in self.shape], indexing="ij"), axis=-1)
+    return self.origin + self.voxel_size * idx
+
+  def voxel_of(self, points) -> tuple[np.ndarray, np.ndarray]:
+    """Integer voxel indices (..., 3) of points (..., 3) and whether each lies inside the grid."""
+    idx = np.rint((np.asarray(points) - self.origin) / self.voxel_size).astype(np.int64)
+    inside = np.all((idx >= 0) & (idx < np.asarray(self.shape)), axis=-1)
+    return idx, inside
+
+  def summary(self) -> dict:
+    """Ranges of the metrics over reachable voxels (the CLI's table row)."""
+    r = self.reachable
+    rng = lambda a: (float(a[r].min()), float(a[r].max())) if r.any() else (0.0, 0.0)
+    return {"finger": self.finger, "voxels": self.num_reachable,
+            "candidates": int(self.metadata.get("candidates", int(self.counts.sum()))),
+            "fi": rng(self.fi), "dmi": rng(self.dmi), "jli": rng(self.jli), "ftm": rng(self.ftm),
+            "seconds": float(self.metadata.get("seconds", float("nan")))}
+
+  # --- queries -------------------------------------------------------------------------------
+
+  def query(self, points, field: str = "ftm", *, outside: float = 0.0):
+    """Trilinear interpolation of a field at arbitrary points, differentiable in the points.
+
+    Unreachable voxels count as ``outside`` (default 0) in the interpolation, so the value falls off
+    smoothly to ``outside`` across the last voxel at the workspace boundary; points beyond the grid
+    get ``outside``. Works inside ``jax.jit``/``jax.grad`` (the map's arrays are constants).
+
+    Args:
+      points: (..., 3) points in the hand frame (m).
+      field: one of ``ftm, fi, dmi, jli, radius``.
+      outside: value of unreachable voxels and points off the grid.
+
+    Returns:
+      (...) interpolated values.
+    """
+    if field not in QUERY_FIELDS:
+      raise ValueError(f"field must be one of {QUERY_FIELDS}, got {field!r}")
+    grid = jnp.where(jnp.asarray(self.reachable), jnp.asarray(getattr(self, field)), outside)
+    return trilinear(grid, jnp.asarray(self.origin), self.voxel_size, points, outside)
+
+  def reach(self, points):
+    """Trilinear interpolation of the reachable mask (1 inside, 0 outside), for penalties."""
+    grid = jnp.asarray(self.reachable, dtype=jnp.result_type(float))
+    return trilinear(grid, jnp.asarray(self.origin), self.voxel_size, points, 0.0)
+
+  # --- files ---------------------------------------------------------------------------------
+
+  def save(self, path, *, overwrite: bool = False) -> Path:
+    """Write the map to ``path`` (``.npz``). Refuses to overwrite an existing file unless asked.
+
+    Returns:
+      The path written.
+    """
+    path = Path(path)
+    if path.suffix != ".npz":
+      path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+    if path.exists() and not overwrite:
+      raise FtmError("file exists; pass overwrite=True (CLI: --force) to replace it", source=path)
+    for name in ARRAYS:
+      if not np.all(np.isfinite(np.asarray(getattr(self, name), dtype=np.float64))):
+        raise FtmError(f"refusing to save non-finite values in '{name}'", source=path, field=name)
+    meta = dict(self.metadata)
+    meta.update(schema=SCHEMA, finger=self.finger, joint_names=list(self.joint_names),
+                origin=[float(x) for x in self.origin], voxel_size=float(self.voxel_size),
+                shape=list(self.shape), r_max=float(self.r_max), units=UNITS)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {name: np.asarray(getattr(self, name)) for name in ARRAYS}
+    arrays["directions"] = np.asarray(self.directions)
+    arrays["weights"] = np.asarray(self.weights)
+    tmp = path.with_name(path.name + ".part")
+    with open(tmp, "wb") as fh:
+      np.savez_compressed(fh, metadata=np.asarray(json.dumps(meta)), **arrays)
+    tmp.replace(path)
+    return path
+
+
+def trilinear(grid, origin, voxel_size, points, outside=0.0):
+  """Trilinear interpolation of ``grid`` (nx, ny, nz) with node (i,j,k) at ``origin + h*(i,j,k)``.
+
+  Nodes off the grid count as ``outside``. Differentiable in ``points`` (piecewise linear).
+  """
+  points = jnp.asarray(points, grid.dtype)
+  shape = jnp.asarray(grid.shape)
+  x = (points - origin) / voxel_size
+  base = jnp.floor(x)
+  t = x - base
+  base = base.astype(jnp.int32)
+  out = jnp.zeros(points.shape[:-1], grid.dtype)
+  for corner in range(8):
+    off = jnp.asarray([(corner >> 2) & 1, (corner >> 1) & 1, corner & 1], jnp.int32)
+    idx = base + off
+    ok = jnp.all((idx >= 0) & (idx < shape), axis=-1)
+    safe = jnp.clip(idx, 0, shape - 1)
+    val = jnp.where(ok, grid[safe[..., 0], safe[..., 1], safe[..., 2]], outside)
+    w = jnp.prod(jnp.where(off == 1, t, 1.0 - t), axis=-1)
+    out = out + w * val
+  return out
+
+
+def load_map(path) -> FtmMap:
+  """Read a map written by :meth:`FtmMap.save`.
+
+  Raises:
+    FtmError: for a missing or damaged file, a file of another schema, or missing/inconsistent
+      arrays, naming the file and the field.
+  """
+  path = Path(path)
+  if not path.is_file():
+    raise FtmError("map file not found", source=path)
+  try:
+    with np.load(path, allow_pickle=False) as z:
+      data = {k: z[k] for k in z.files}
+  except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
+    raise FtmError(f"not a readable ftm_jax map (damaged or not an .npz file): {e}",
+                   source=path) from None
+  if "metadata" not in data:
+    raise FtmError("not an ftm_jax map: no metadata", source=path, field="metadata")
+  try:
+    meta = json.loads(str(data["metadata"]))
+  except json.JSONDecodeError as e:
+    raise FtmError(f"damaged metadata: {e}", source=path, field="metadata") from None
+  if meta.get("schema") != SCHEMA:
+    raise FtmError(f"map schema {meta.get('schema')!r} is not supported (this ftm_jax reads schema "
+                   f"{SCHEMA})", source=path, field="schema")
+  missing = [k for k in ARRAYS + ("directions", "weights") if k not in data]
+  if missing:
+    raise FtmError(f"missing arrays {missing}", source=path, field=missing[0])
+  shape = tuple(meta["shape"])
+  for k in ARRAYS:
+    if data[k].shape[:3] != shape:
+      raise FtmError(f"array shape {data[k].shape} does not match the grid {shape}", source=path,
+                     field=k)
+  meta_out = {k: v for k, v in meta.items()
+              if k not in ("schema", "finger", "joint_names", "origin", "voxel_size", "shape",
+                           "r_max")}
+  return FtmMap(finger=meta["finger"], joint_names=tuple(meta["joint_names"]),
+                origin=np.asarray(meta["origin"]), voxel_size=float(meta["voxel_size"]),
+                r_max=float(meta["r_max"]), directions=data["directions"],
+                weights=data["weights"], metadata=meta_out,
+                **{k: data[k] for k in ARRAYS})
+
+
+def save_maps(maps: dict, directory, *, overwrite: bool = False) -> list[Path]:
+  """Save several maps as ``directory/<finger>.npz``."""
+  return [m.save(Path(directory) / f"{name}.npz", overwrite=overwrite) for name, m in maps.items()]
+
+
+def load_maps(directory) -> dict:
+  """Load every ``*.npz`` map in a directory, by finger name."""
+  paths = sorted(Path(directory).glob("*.npz"))
+  if not paths:
+    raise FtmError("no .npz maps in directory", source=directory)
+  maps = [load_map(p) for p in paths]
+  return {m.finger: m for m in maps}
