@@ -1,9 +1,14 @@
-"""Small fixed-size linear algebra, unrolled.
+"""Small fixed-size linear algebra, unrolled, in a leading-matrix / trailing-batch layout.
 
 The matrices ftm_jax meets per configuration are tiny (3x3 Gram matrices, m x m finger mass matrices
 with m <= 7). Batched LAPACK custom calls for such sizes are slow under ``vmap`` and, fused with MJX
-kinematics on XLA:CPU, have been seen to hang (``NOTES.md``). Everything here is written with Python
-loops over static sizes, so XLA sees plain elementwise arithmetic that vectorises over any batch.
+kinematics on XLA:CPU, have been seen to hang (``NOTES.md``); tiny batched ``dot_general``s are slow
+too. Everything here is elementwise arithmetic over Python loops of static size.
+
+Layout: a matrix argument is ``(p, q, *batch)`` - the matrix axes first, any batch axes after them
+("structure of arrays"). For a single matrix that is the usual ``(p, q)``; with a trailing batch the
+innermost, contiguous axis is the batch, so the arithmetic vectorises over configurations on CPU and
+coalesces on GPU. Operands with fewer batch axes broadcast against ones with more.
 
 References:
   Golub, Van Loan, "Matrix Computations", 4th ed., Sec. 4.2 (Cholesky).
@@ -17,48 +22,137 @@ import math
 import jax.numpy as jnp
 
 
-def mm(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-  """``a @ b`` for tiny matrices as a broadcast multiply-sum, which XLA fuses into one loop nest.
+def pad_batch(x: jnp.ndarray, core: int, nbatch: int) -> jnp.ndarray:
+  """Give ``x`` (``core`` structure axes, then batch axes) exactly ``nbatch`` batch axes, adding
+  trailing singleton axes, so it broadcasts against arrays with a trailing batch."""
+  x = jnp.asarray(x)
+  extra = core + nbatch - x.ndim
+  if extra < 0:
+    raise ValueError(f"array of shape {x.shape} has more than {nbatch} batch axes")
+  return x.reshape(x.shape + (1,) * extra)
 
-  Batched tiny ``dot_general``s (3x4 times 4x8, say) are slow on XLA:CPU under ``vmap``; this form
-  is plain elementwise arithmetic plus a reduction.
+
+def nbatch(x: jnp.ndarray, core: int) -> int:
+  """Number of batch axes of ``x`` after its ``core`` structure axes."""
+  return jnp.ndim(x) - core
+
+
+def sum_leading(x: jnp.ndarray) -> jnp.ndarray:
+  """Sum over the leading (structure) axis as an explicit chain of adds.
+
+  XLA:CPU in jax/jaxlib 0.10.2 miscompiles a multiply fused with a ``reduce_sum`` over a non-minor
+  axis once the minor (batch) axis reaches 16384 elements (wrong values, no error; reproduced in
+  ``tests/geometry/test_linalg.py``). Explicit adds avoid the reduce, fuse into one elementwise loop,
+  and are as fast for the small static sizes used here.
   """
-  if b.ndim == 1:
-    return jnp.sum(a * b, axis=-1)
-  return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+  total = x[0]
+  for i in range(1, x.shape[0]):
+    total = total + x[i]
+  return total
+
+
+def prod_leading(x: jnp.ndarray) -> jnp.ndarray:
+  """Product over the leading axis as an explicit chain of multiplies (see :func:`sum_leading`)."""
+  total = x[0]
+  for i in range(1, x.shape[0]):
+    total = total * x[i]
+  return total
+
+
+def matmul(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+  """``a @ b`` for (p, k, *batch) and (k, q, *batch) as explicit multiply-adds."""
+  nb = max(nbatch(a, 2), nbatch(b, 2))
+  a, b = pad_batch(a, 2, nb), pad_batch(b, 2, nb)
+  return sum_leading(jnp.stack([a[:, k, None] * b[None, k] for k in range(a.shape[1])]))
+
+
+def matvec(a: jnp.ndarray, x: jnp.ndarray) -> jnp.ndarray:
+  """``a @ x`` for (p, k, *batch) and (k, *batch)."""
+  nb = max(nbatch(a, 2), nbatch(x, 1))
+  a, x = pad_batch(a, 2, nb), pad_batch(x, 1, nb)
+  return sum_leading(jnp.stack([a[:, k] * x[k] for k in range(a.shape[1])]))
+
+
+def transpose(a: jnp.ndarray) -> jnp.ndarray:
+  """Swap the two matrix axes of (p, q, *batch)."""
+  return jnp.swapaxes(a, 0, 1)
 
 
 def det3(a: jnp.ndarray) -> jnp.ndarray:
-  """Determinant of a (..., 3, 3) matrix by the rule of Sarrus."""
-  return (a[..., 0, 0] * (a[..., 1, 1] * a[..., 2, 2] - a[..., 1, 2] * a[..., 2, 1])
-          - a[..., 0, 1] * (a[..., 1, 0] * a[..., 2, 2] - a[..., 1, 2] * a[..., 2, 0])
-          + a[..., 0, 2] * (a[..., 1, 0] * a[..., 2, 1] - a[..., 1, 1] * a[..., 2, 0]))
+  """Determinant of (3, 3, *batch) by the rule of Sarrus; shape (*batch)."""
+  return (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1])
+          - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
+          + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]))
 
 
 def adjugate3(a: jnp.ndarray) -> jnp.ndarray:
-  """Adjugate (transposed cofactor matrix) of a (..., 3, 3) matrix: ``adj(a) @ a = det(a) I``."""
-  c = lambda i, j, k, l: a[..., i, j] * a[..., k, l] - a[..., i, l] * a[..., k, j]
+  """Adjugate of (3, 3, *batch): ``adj(a) @ a = det(a) I``."""
+  c = lambda i, j, k, l: a[i, j] * a[k, l] - a[i, l] * a[k, j]
   rows = [
       [c(1, 1, 2, 2), -c(0, 1, 2, 2), c(0, 1, 1, 2)],
       [-c(1, 0, 2, 2), c(0, 0, 2, 2), -c(0, 0, 1, 2)],
       [c(1, 0, 2, 1), -c(0, 0, 2, 1), c(0, 0, 1, 1)],
   ]
-  return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
+  return jnp.stack([jnp.stack(r, axis=0) for r in rows], axis=0)
 
+
+def cholesky(a: jnp.ndarray) -> jnp.ndarray:
+  """Lower Cholesky factor L of an SPD (m, m, *batch) matrix, ``L L^T = a``, unrolled over m."""
+  m = a.shape[0]
+  el: list[list] = [[None] * m for _ in range(m)]
+  for j in range(m):
+    s = a[j, j]
+    for k in range(j):
+      s = s - el[j][k] ** 2
+    d = jnp.sqrt(s)
+    el[j][j] = d
+    for i in range(j + 1, m):
+      s = a[i, j]
+      for k in range(j):
+        s = s - el[i][k] * el[j][k]
+      el[i][j] = s / d
+  zero = jnp.zeros_like(a[0, 0])
+  return jnp.stack([jnp.stack([el[i][j] if j <= i else zero for j in range(m)], axis=0)
+                    for i in range(m)], axis=0)
+
+
+def cho_solve(l: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+  """Solve ``(L L^T) x = b`` for x; L (m, m, *batch) from :func:`cholesky`, b (m, p, *batch)."""
+  m = l.shape[0]
+  y = [None] * m
+  for i in range(m):
+    s = b[i]
+    for k in range(i):
+      s = s - l[i, k] * y[k]
+    y[i] = s / l[i, i]
+  x = [None] * m
+  for i in reversed(range(m)):
+    s = y[i]
+    for k in range(i + 1, m):
+      s = s - l[k, i] * x[k]
+    x[i] = s / l[i, i]
+  return jnp.stack(x, axis=0)
+
+
+def spd_solve(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+  """Solve ``a x = b`` for SPD ``a`` (m, m, *batch) and ``b`` (m, p, *batch)."""
+  nb = max(nbatch(a, 2), nbatch(b, 2))
+  return cho_solve(cholesky(pad_batch(a, 2, nb)), pad_batch(b, 2, nb))
+
+
+# --- unbatched helpers for the R^m facets of the torque zonotope (built once per finger) ------------
 
 def det(a: jnp.ndarray) -> jnp.ndarray:
-  """Determinant of a (..., k, k) matrix by cofactor expansion (unrolled; k <= 7).
+  """Determinant of (..., k, k) matrices (matrix axes LAST) by cofactor expansion, unrolled, k <= 7.
 
-  Exact in the sense of using no pivoting decisions, so it is smooth in every entry; used once per
-  finger specification (not per configuration) for the R^m facets of the torque zonotope.
+  Uses no pivoting decisions, so it is smooth in every entry; used once per finger specification (not
+  per configuration) for the R^m facets of the torque zonotope.
   """
   k = a.shape[-1]
   if k == 1:
     return a[..., 0, 0]
   if k == 2:
     return a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
-  if k == 3:
-    return det3(a)
   if k > 7:
     return jnp.linalg.det(a)
   total = 0.0
@@ -66,49 +160,6 @@ def det(a: jnp.ndarray) -> jnp.ndarray:
     minor = jnp.delete(jnp.delete(a, 0, axis=-2), j, axis=-1)
     total = total + (-1.0) ** j * a[..., 0, j] * det(minor)
   return total
-
-
-def cholesky(a: jnp.ndarray) -> jnp.ndarray:
-  """Lower Cholesky factor L of a (..., m, m) SPD matrix, ``L @ L.T = a``, unrolled over m."""
-  m = a.shape[-1]
-  cols: list[list[jnp.ndarray]] = [[None] * m for _ in range(m)]  # cols[i][j] = L[i, j]
-  for j in range(m):
-    s = a[..., j, j]
-    for k in range(j):
-      s = s - cols[j][k] ** 2
-    d = jnp.sqrt(s)
-    cols[j][j] = d
-    for i in range(j + 1, m):
-      s = a[..., i, j]
-      for k in range(j):
-        s = s - cols[i][k] * cols[j][k]
-      cols[i][j] = s / d
-  zero = jnp.zeros_like(a[..., 0, 0])
-  return jnp.stack([jnp.stack([cols[i][j] if j <= i else zero for j in range(m)], axis=-1)
-                    for i in range(m)], axis=-2)
-
-
-def cho_solve(l: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-  """Solve ``(L L^T) x = b`` for x, with L from :func:`cholesky`; b is (..., m, p)."""
-  m = l.shape[-1]
-  y = [None] * m
-  for i in range(m):
-    s = b[..., i, :]
-    for k in range(i):
-      s = s - l[..., i, k, None] * y[k]
-    y[i] = s / l[..., i, i, None]
-  x = [None] * m
-  for i in reversed(range(m)):
-    s = y[i]
-    for k in range(i + 1, m):
-      s = s - l[..., k, i, None] * x[k]
-    x[i] = s / l[..., i, i, None]
-  return jnp.stack(x, axis=-2)
-
-
-def spd_solve(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-  """Solve ``a x = b`` for a symmetric positive definite (..., m, m) ``a`` and (..., m, p) ``b``."""
-  return cho_solve(cholesky(a), b)
 
 
 def subsets(n: int, k: int) -> jnp.ndarray:
@@ -121,7 +172,7 @@ def subsets(n: int, k: int) -> jnp.ndarray:
 
 
 def generalized_cross(vectors: jnp.ndarray) -> jnp.ndarray:
-  """Generalised cross product of d-1 vectors in R^d.
+  """Generalised cross product of d-1 vectors in R^d (matrix axes LAST).
 
   For the columns ``v_1..v_{d-1}`` of ``vectors`` (..., d, d-1), returns n (..., d) with
   ``n_i = (-1)^i det(V without row i)``, so that ``n . v_j = 0`` for every j and ``|n|`` is the
@@ -130,9 +181,6 @@ def generalized_cross(vectors: jnp.ndarray) -> jnp.ndarray:
   d = vectors.shape[-2]
   if vectors.shape[-1] != d - 1:
     raise ValueError(f"generalized_cross needs (..., d, d-1) input, got {vectors.shape}")
-  if d == 3:
-    u, v = vectors[..., 0], vectors[..., 1]
-    return jnp.cross(u, v)
   comps = []
   for i in range(d):
     minor = jnp.delete(vectors, i, axis=-2)

@@ -10,6 +10,13 @@ of those generators and ``{x : a.x <= h(a)}`` over all (d-1)-subsets and both si
 H-representation (the hyperplane-shifting method). Subsets whose generators are linearly dependent
 (parallel or zero generators) give no facet and are masked out (``valid`` is False for them).
 
+Batching: every function here also accepts a trailing batch, ``center`` (d, *batch) and
+``generators`` (d, n, *batch), and returns arrays with the same trailing batch (``normals``
+(K, d, *batch), ``offsets`` (K, *batch), ...). Per-configuration calls simply have no batch axes and
+compose with ``jax.vmap``; the trailing layout is the fast path used by maps (see
+:mod:`ftm_jax.geometry.linalg`). The R^m facets (:func:`facets_nd`) are unbatched: they are built once
+per finger.
+
 References:
   Gouttefarde, Krut, "Characterization of parallel manipulator available wrench set facets",
   Advances in Robot Kinematics, 2010 (hyperplane shifting).
@@ -30,8 +37,8 @@ class Zonotope(NamedTuple):
   """``{center + generators @ u : |u|_inf <= 1}``.
 
   Attributes:
-    center: (d,) centre.
-    generators: (d, n) generators, one per column.
+    center: (d, *batch) centre.
+    generators: (d, n, *batch) generators, one per column.
   """
   center: jnp.ndarray
   generators: jnp.ndarray
@@ -41,9 +48,9 @@ class HalfSpaces(NamedTuple):
   """``{x : normals[k] . x <= offsets[k] for every k with valid[k]}``.
 
   Attributes:
-    normals: (K, d) unit outward normals (rows of invalid entries are arbitrary unit vectors).
-    offsets: (K,) offsets ``h``; the signed distance of the origin to facet k is ``offsets[k]``.
-    valid: (K,) bool, False for generator subsets that do not span a facet.
+    normals: (K, d, *batch) unit outward normals (invalid entries: arbitrary unit vectors).
+    offsets: (K, *batch) offsets ``h``; the signed distance of the origin to facet k.
+    valid: (K, *batch) bool, False for generator subsets that do not span a facet.
   """
   normals: jnp.ndarray
   offsets: jnp.ndarray
@@ -57,7 +64,7 @@ def box_zonotope(coupling: jnp.ndarray, f_min, f_max, bias=None) -> Zonotope:
     coupling: (m, n) coupling matrix C (moment arms, metres).
     f_min: scalar or (n,) lower tendon forces (N).
     f_max: scalar or (n,) upper tendon forces (N).
-    bias: optional (m,) joint-torque bias subtracted from every torque (gravity ``G(q)``,
+    bias: optional (m, *batch) joint-torque bias subtracted from every torque (gravity ``G(q)``,
       paper footnote 3); None for none.
 
   Returns:
@@ -68,19 +75,21 @@ def box_zonotope(coupling: jnp.ndarray, f_min, f_max, bias=None) -> Zonotope:
   n = coupling.shape[-1]
   f_min = jnp.broadcast_to(jnp.asarray(f_min, coupling.dtype), (n,))
   f_max = jnp.broadcast_to(jnp.asarray(f_max, coupling.dtype), (n,))
-  center = coupling @ ((f_min + f_max) / 2)
+  center = linalg.matvec(coupling, (f_min + f_max) / 2)
   if bias is not None:
-    center = center - jnp.asarray(bias, coupling.dtype)
+    bias = jnp.asarray(bias, coupling.dtype)
+    center = linalg.pad_batch(center, 1, bias.ndim - 1) - bias
   return Zonotope(center, coupling * ((f_max - f_min) / 2)[None, :])
 
 
 def linear_image(a: jnp.ndarray, z: Zonotope) -> Zonotope:
   """The image ``A Z`` of a zonotope under a linear map ``A`` (k, d)."""
-  return Zonotope(linalg.mm(a, z.center), linalg.mm(a, z.generators))
+  return Zonotope(linalg.matvec(a, z.center), linalg.matmul(a, z.generators))
 
 
 def support(z: Zonotope, a: jnp.ndarray) -> jnp.ndarray:
-  """Support function ``h_Z(a) = max_{x in Z} a.x = a.c + sum_k |a.g_k|``; a is (..., d)."""
+  """Support function ``h_Z(a) = max_{x in Z} a.x = a.c + sum_k |a.g_k|`` of an unbatched zonotope;
+  a is (..., d)."""
   return a @ z.center + jnp.sum(jnp.abs(a @ z.generators), axis=-1)
 
 
@@ -89,9 +98,10 @@ def _rtol(dtype) -> float:
 
 
 def _facets_3d(z: Zonotope) -> HalfSpaces:
-  """Facets in R^3 from pairs i < j of generators, built from static slices (no gathers, no tiny
-  matmuls, which are slow under ``vmap`` on XLA:CPU): ``a_ij = g_i x g_j``."""
-  g = z.generators
+  """Facets in R^3 from pairs i < j of generators, ``a_ij = g_i x g_j``, built from static slices only
+  (no gathers, no tiny matmuls), for any trailing batch."""
+  g = z.generators  # (3, n, *batch)
+  c = linalg.pad_batch(z.center, 1, g.ndim - 2)
   n = g.shape[1]
   blocks = []
   for i in range(n - 1):
@@ -99,20 +109,21 @@ def _facets_3d(z: Zonotope) -> HalfSpaces:
     blocks.append(jnp.stack([gi[1] * rest[2] - gi[2] * rest[1],
                              gi[2] * rest[0] - gi[0] * rest[2],
                              gi[0] * rest[1] - gi[1] * rest[0]], axis=0))
-  a = jnp.concatenate(blocks, axis=1)  # (3, S), S = n (n - 1) / 2, pairs in lexicographic order
-  gsq = jnp.sum(g * g, axis=0)
-  gprod = jnp.concatenate([gsq[i] * gsq[i + 1:] for i in range(n - 1)])
-  sq = jnp.sum(a * a, axis=0)
+  a = jnp.concatenate(blocks, axis=1)  # (3, S, *batch), S = n (n - 1) / 2, lexicographic pairs
+  gsq = g[0] * g[0] + g[1] * g[1] + g[2] * g[2]  # (n, *batch)
+  gprod = jnp.concatenate([gsq[i:i + 1] * gsq[i + 1:] for i in range(n - 1)], axis=0)
+  sq = a[0] * a[0] + a[1] * a[1] + a[2] * a[2]  # (S, *batch)
   valid = sq > (_rtol(g.dtype) ** 2) * gprod
   inv = jnp.where(valid, 1.0 / jnp.sqrt(jnp.where(valid, sq, 1.0)), 0.0)
-  unit = a * inv[None, :]
+  unit = a * inv[None]
   unit = unit.at[0].set(jnp.where(valid, unit[0], 1.0))  # arbitrary unit normal where masked
-  dots = unit[0][:, None] * g[0][None, :] + unit[1][:, None] * g[1][None, :] \
-      + unit[2][:, None] * g[2][None, :]  # (S, n)
-  spread = jnp.sum(jnp.abs(dots), axis=-1)
-  centre = unit[0] * z.center[0] + unit[1] * z.center[1] + unit[2] * z.center[2]
+  dots = (unit[0][:, None] * g[0][None] + unit[1][:, None] * g[1][None]
+          + unit[2][:, None] * g[2][None])  # (S, n, *batch)
+  spread = linalg.sum_leading(jnp.moveaxis(jnp.abs(dots), 1, 0))
+  centre = unit[0] * c[0] + unit[1] * c[1] + unit[2] * c[2]
+  normals = jnp.swapaxes(unit, 0, 1)  # (S, 3, *batch)
   return HalfSpaces(
-      normals=jnp.concatenate([unit.T, -unit.T], axis=0),
+      normals=jnp.concatenate([normals, -normals], axis=0),
       offsets=jnp.concatenate([spread + centre, spread - centre], axis=0),
       valid=jnp.concatenate([valid, valid], axis=0),
   )
@@ -134,9 +145,12 @@ def facets(z: Zonotope) -> HalfSpaces:
     order, then ``-a``.
   """
   g = z.generators
-  d, n = g.shape
+  d, n = g.shape[:2]
   if d == 3:
     return _facets_3d(z)
+  if g.ndim != 2:
+    raise ValueError("facets in R^d, d != 3, are built unbatched (once per finger); got generators "
+                     f"of shape {g.shape}")
   idx = linalg.subsets(n, d - 1)  # (S, d-1)
   sub = jnp.moveaxis(g[:, idx], 0, 1)  # (S, d, d-1)
   raw = linalg.generalized_cross(sub)  # (S, d)
@@ -168,7 +182,11 @@ def facets_nd(z: Zonotope) -> HalfSpaces:
 
 def shift(h: HalfSpaces, offset: jnp.ndarray) -> HalfSpaces:
   """The half-spaces of ``P + offset`` from those of ``P``: ``h_k -> h_k + a_k . offset``."""
-  return h._replace(offsets=h.offsets + linalg.mm(h.normals, offset))
+  nb = max(h.normals.ndim - 2, jnp.ndim(offset) - 1)
+  normals = linalg.pad_batch(h.normals, 2, nb)
+  offset = linalg.pad_batch(offset, 1, nb)
+  dot = linalg.sum_leading(jnp.stack([normals[:, c] * offset[c] for c in range(normals.shape[1])]))
+  return h._replace(offsets=linalg.pad_batch(h.offsets, 1, nb) + dot)
 
 
 class Ray(NamedTuple):
@@ -193,31 +211,35 @@ def ray_lengths(h: HalfSpaces, directions: jnp.ndarray) -> Ray:
   not be unit: the answer is in units of their length.
 
   Args:
-    h: H-representation of the polytope.
-    directions: (r, d) directions.
+    h: H-representation of the polytope (K facets, any trailing batch).
+    directions: (r, d, *batch) directions.
 
   Returns:
-    A :class:`Ray` with (r,) ``length`` and ``hit``.
+    A :class:`Ray` with (r, *batch) ``length`` and ``hit``.
   """
-  ad = jnp.sum(directions[:, None, :] * h.normals[None, :, :], axis=-1)  # (r, K)
-  valid = h.valid[None, :]
-  off = h.offsets[None, :]
+  nb = max(h.normals.ndim - 2, jnp.ndim(directions) - 2)
+  normals = linalg.pad_batch(h.normals, 2, nb)
+  dirs = linalg.pad_batch(directions, 2, nb)
+  ad = linalg.sum_leading(jnp.stack([dirs[:, None, c] * normals[None, :, c]
+                                     for c in range(normals.shape[1])]))  # (r, K, *batch)
+  valid = linalg.pad_batch(h.valid, 1, nb)[None]
+  off = linalg.pad_batch(h.offsets, 1, nb)[None]
   ahead = valid & (ad > 0)
   behind = valid & (ad < 0)
   level = valid & (ad == 0)
   inf = jnp.asarray(jnp.inf, ad.dtype)
-  upper = jnp.min(jnp.where(ahead, off / jnp.where(ahead, ad, 1.0), inf), axis=-1)
-  lower = jnp.max(jnp.where(behind, off / jnp.where(behind, ad, 1.0), -inf), axis=-1)
+  upper = jnp.min(jnp.where(ahead, off / jnp.where(ahead, ad, 1.0), inf), axis=1)
+  lower = jnp.max(jnp.where(behind, off / jnp.where(behind, ad, 1.0), -inf), axis=1)
   lower = jnp.maximum(lower, 0.0)
-  level_ok = jnp.all(jnp.where(level, off >= 0, True), axis=-1)
+  level_ok = jnp.all(jnp.where(level, off >= 0, True), axis=1)
   hit = jnp.isfinite(upper) & (upper >= lower) & level_ok
   length = jnp.where(hit, jnp.where(jnp.isfinite(upper), upper, 0.0), 0.0)
   return Ray(length, hit)
 
 
 def ray_length(h: HalfSpaces, direction: jnp.ndarray) -> Ray:
-  """Ray shooting along one direction (d,); see :func:`ray_lengths`. Returns scalar length and hit."""
-  r = ray_lengths(h, direction[None, :])
+  """Ray shooting along one direction (d, *batch); see :func:`ray_lengths`."""
+  r = ray_lengths(h, jnp.asarray(direction)[None])
   return Ray(r.length[0], r.hit[0])
 
 
@@ -232,13 +254,13 @@ def inscribed_radius(h: HalfSpaces) -> jnp.ndarray:
     h: H-representation with unit normals, as from :func:`facets`.
 
   Returns:
-    Scalar radius.
+    Radius, shape (*batch).
   """
   inf = jnp.asarray(jnp.inf, h.offsets.dtype)
-  r = jnp.min(jnp.where(h.valid, h.offsets, inf))
+  r = jnp.min(jnp.where(h.valid, h.offsets, inf), axis=0)
   return jnp.where(jnp.isfinite(r), jnp.maximum(r, 0.0), 0.0)
 
 
 def contains_origin(h: HalfSpaces) -> jnp.ndarray:
   """True where the origin satisfies every valid facet inequality (``h_k >= 0``)."""
-  return jnp.all(jnp.where(h.valid, h.offsets >= 0, True))
+  return jnp.all(jnp.where(h.valid, h.offsets >= 0, True), axis=0)

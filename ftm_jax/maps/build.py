@@ -15,6 +15,7 @@ References:
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from typing import Callable, NamedTuple, Sequence
@@ -111,28 +112,31 @@ def _problem(hand: Hand, names) -> _Problem:
 
 
 def evaluate(hand: Hand, prob: _Problem, mx, specs, qs, *, model: str, gravity: bool):
-  """Tips and assessments of one whole-hand candidate (one configuration per finger).
+  """Tips and assessments of a batch of whole-hand candidates (one configuration per finger each).
+
+  Kinematics are vmapped over the batch; the metrics run in the trailing-batch layout
+  (:func:`ftm_jax.metrics.assess_batch`).
 
   Args:
     hand: the hand (for qpos0 and the frame).
     prob: static finger indices.
     mx: MJX model.
     specs: tuple of FingerSpec (traced: design gradients flow through them).
-    qs: tuple of (m_f,) configurations.
+    qs: tuple of (B, m_f) configurations.
     model: fingertip force model.
     gravity: include the gravity torque bias.
 
   Returns:
-    tuple of ``(tip (3,), Assessment)`` per finger.
+    tuple of ``(tips (B, 3), Assessment with leading batch)`` per finger.
   """
-  qpos = jnp.asarray(hand.qpos0, mx.body_pos.dtype)
-  for f, q in zip(prob.index, qs):
-    qpos = qpos.at[np.asarray(f.qpos)].set(q)
-  kins = kinematics_from_qpos(mx, qpos, prob.index, hand.frame_rotation, hand.frame_origin,
-                              mass=True, gravity=gravity)
+  def kin(*q):
+    return kinematics_from_qpos(mx, _qpos(hand, prob, mx, q), prob.index, hand.frame_rotation,
+                                hand.frame_origin, mass=True, gravity=gravity)
+  kins = jax.vmap(kin)(*qs)
   out = []
   for spec, q, k in zip(specs, qs, kins):
-    a = composite.assess(spec, k.jac, k.mass, q, bias=k.gravity if gravity else None, model=model)
+    a = composite.assess_batch(spec, k.jac, k.mass, q, bias=k.gravity if gravity else None,
+                               model=model)
     out.append((k.tip, a))
   return tuple(out)
 
@@ -178,10 +182,12 @@ def make_grid(lo, hi, voxel_size: float, *, margin_voxels: int = 2, margin_fract
               shape=tuple(int(s) for s in (i1 - i0 + 1)))
 
 
-def _finish(state: VoxelState):
-  """Normalise the DMI and form FtM (eq. 24); zero out unreachable voxels."""
+def _finish(state: VoxelState, r_ref):
+  """Normalise the DMI by R_max (or by ``r_ref`` where it is > 0) and form FtM (eq. 24); zero out
+  unreachable voxels."""
   reach = state.counts > 0
-  dmi = jnp.where(state.r_max > 0, state.radius / jnp.where(state.r_max > 0, state.r_max, 1.0), 0.0)
+  r_max = jnp.where(r_ref > 0, r_ref, state.r_max)
+  dmi = jnp.where(r_max > 0, state.radius / jnp.where(r_max > 0, r_max, 1.0), 0.0)
   dmi = jnp.where(reach, dmi, 0.0)
   ftm = composite.fingertip_manipulability(state.fi, dmi, state.jli)
   return reach, dmi, ftm
@@ -191,7 +197,7 @@ def _sample_program(hand, prob, grids, *, candidates, chunk, model, gravity, pro
   n_chunks = max(1, math.ceil(candidates / chunk))
   dim = sum(prob.dims)
 
-  def run(mx, specs, key):
+  def run(mx, specs, key, r_refs):
     dtype = mx.body_pos.dtype
     states = tuple(init_state(g, m, np.shape(s.directions)[0], dtype)
                    for g, m, s in zip(grids, prob.dims, specs))
@@ -201,8 +207,7 @@ def _sample_program(hand, prob, grids, *, candidates, chunk, model, gravity, pro
       valid_n = (c * chunk + jnp.arange(chunk)) < candidates
       qs = [jax.vmap(sampling.configurations, in_axes=(0, None, None))(p, s.q_min, s.q_max)
             for p, s in zip(_split(u, prob.dims), specs)]
-      res = jax.vmap(lambda *q: evaluate(hand, prob, mx, specs, q, model=model, gravity=gravity))(
-          *qs)
+      res = evaluate(hand, prob, mx, specs, qs, model=model, gravity=gravity)
       new = []
       for st, g, q, (tip, a) in zip(states, grids, qs, res):
         flat, inside = voxel_index(g, tip)
@@ -214,7 +219,7 @@ def _sample_program(hand, prob, grids, *, candidates, chunk, model, gravity, pro
       return tuple(new), None
 
     states, _ = jax.lax.scan(body, states, jnp.arange(n_chunks))
-    return tuple((st, *_finish(st)) for st in states)
+    return tuple((st, *_finish(st, r)) for st, r in zip(states, r_refs))
 
   return jax.jit(run), n_chunks * chunk
 
@@ -260,7 +265,7 @@ def _ik_program(hand, prob, grids, targets, *, seeds, chunk, iterations, model, 
   tgt = [np.concatenate([t, np.repeat(t[:1], t_max - len(t), axis=0)]) for t in targets]
   real = [np.arange(t_max) < len(t) for t in targets]
 
-  def run(mx, specs, key):
+  def run(mx, specs, key, r_refs):
     dtype = mx.body_pos.dtype
     states = tuple(init_state(g, m, np.shape(s.directions)[0], dtype)
                    for g, m, s in zip(grids, prob.dims, specs))
@@ -285,8 +290,7 @@ def _ik_program(hand, prob, grids, targets, *, seeds, chunk, iterations, model, 
                                                                   s.q_max)
                 for k, gl, q, s in zip(kins, goal, qs, specs)]
       qs = jax.lax.fori_loop(0, iterations, step, qs)
-      res = jax.vmap(lambda *q: evaluate(hand, prob, mx, specs, q, model=model, gravity=gravity))(
-          *qs)
+      res = evaluate(hand, prob, mx, specs, qs, model=model, gravity=gravity)
       new = []
       for st, g, q, (tip, a), gl, r in zip(states, grids, qs, res, goal, rl):
         flat, inside = voxel_index(g, tip)
@@ -300,7 +304,7 @@ def _ik_program(hand, prob, grids, targets, *, seeds, chunk, iterations, model, 
       return tuple(new), None
 
     states, _ = jax.lax.scan(body, states, jnp.arange(n_chunks))
-    return tuple((st, *_finish(st)) for st in states)
+    return tuple((st, *_finish(st, r)) for st, r in zip(states, r_refs))
 
   return jax.jit(run), items
 
@@ -312,7 +316,7 @@ def _qpos(hand, prob, mx, qs):
   return qpos
 
 
-def _to_map(hand, name, grid, st, reach, dmi, ftm, meta) -> FtmMap:
+def _to_map(hand, name, grid, r_ref, st, reach, dmi, ftm, meta) -> FtmMap:
   shape = grid.shape
   f = hand.finger(name)
   r = lambda x: np.asarray(x).reshape(shape + np.shape(x)[1:])
@@ -323,9 +327,9 @@ def _to_map(hand, name, grid, st, reach, dmi, ftm, meta) -> FtmMap:
       voxel_size=grid.voxel_size, reachable=reach_np, q=mask(r(st.q)), fi=mask(r(st.fi)),
       dmi=mask(r(dmi)), jli=mask(r(st.jli)), ftm=mask(r(ftm)), radius=mask(r(st.radius)),
       peak_forces=mask(r(st.peak_forces)), counts=r(st.counts).astype(np.int32),
-      r_max=float(st.r_max), directions=np.asarray(f.spec.directions),
-      weights=np.asarray(f.spec.weights),
-      metadata={**meta, "outside_grid": int(st.outside)})
+      r_max=float(r_ref) if r_ref > 0 else float(st.r_max),
+      directions=np.asarray(f.spec.directions), weights=np.asarray(f.spec.weights),
+      metadata={**meta, "outside_grid": int(st.outside), "r_max_own": float(st.r_max)})
 
 
 def resolve_fingers(hand: Hand, finger) -> tuple[str, ...]:
@@ -342,7 +346,7 @@ def resolve_fingers(hand: Hand, finger) -> tuple[str, ...]:
 def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates: int | None = None,
               method: str = "sample", key=None, chunk_size: int = 1 << 14,
               model: str = "projection", gravity: bool = False, ik_iterations: int = 40,
-              prepass: int = 1 << 16, grids: dict | None = None,
+              prepass: int = 1 << 16, grids: dict | None = None, r_max: dict | None = None,
               progress: Callable[[int, int], None] | None = None):
   """Build the FtM map of one finger, several, or the whole hand (paper Sec. III-E).
 
@@ -364,6 +368,8 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
     ik_iterations: DLS iterations for ``"ik"``.
     prepass: quasi-random configurations used to size the grid (and, for ``"ik"``, to find targets).
     grids: optional finger -> :class:`Grid` to use instead of sizing one.
+    r_max: optional finger -> reference R_max for the DMI normalisation (eq. 20), to compare maps on
+      one scale (different candidate counts, designs); default: each finger's own largest R.
     progress: optional ``callback(done_chunks, total_chunks)`` called from inside the computation.
 
   Returns:
@@ -404,13 +410,15 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
   ckey = (method, names, tuple((tuple(g.origin.tolist()), g.voxel_size, g.shape) for g in glist),
           candidates, chunk_size, model, gravity, ik_iterations, progress,
           str(hand.mjx_model.body_pos.dtype), None if method == "sample" else
-          tuple(len(t) for t in targets))
+          hashlib.sha256(b"".join(np.ascontiguousarray(t).tobytes() for t in targets)).hexdigest())
   t1 = time.perf_counter()
+  r_refs = tuple(jnp.asarray((r_max or {}).get(n, 0.0), hand.mjx_model.body_pos.dtype)
+                 for n in names)
   if ckey not in cache:
-    cache[ckey] = fn.lower(hand.mjx_model, specs, k_run).compile()
+    cache[ckey] = fn.lower(hand.mjx_model, specs, k_run, r_refs).compile()
   compile_s = time.perf_counter() - t1
   t2 = time.perf_counter()
-  out = cache[ckey](hand.mjx_model, specs, k_run)
+  out = cache[ckey](hand.mjx_model, specs, k_run, r_refs)
   jax.block_until_ready(out)
   run_s = time.perf_counter() - t2
   seconds = time.perf_counter() - t0
@@ -420,7 +428,8 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
           "dtype": str(hand.mjx_model.body_pos.dtype), "seconds": seconds,
           "compile_seconds": compile_s, "run_seconds": run_s,
           "key": np.asarray(jax.random.key_data(key)).tolist()}
-  maps = {n: _to_map(hand, n, g, *res, meta) for n, g, res in zip(names, glist, out)}
+  maps = {n: _to_map(hand, n, g, float(r), *res, meta)
+          for n, g, r, res in zip(names, glist, r_refs, out)}
   if isinstance(finger, str):
     return maps[finger]
   return maps

@@ -4,7 +4,7 @@ Pure array math on top of :mod:`ftm_jax.geometry`: no MuJoCo, no files, no plott
 """
 
 from ftm_jax.metrics import presets
-from ftm_jax.metrics.composite import Assessment, assess, fingertip_manipulability
+from ftm_jax.metrics.composite import Assessment, assess, assess_batch, fingertip_manipulability
 from ftm_jax.metrics.directions import (PAPER_DIRECTIONS, PAPER_WEIGHTS, hemisphere_directions,
                                         rotate_directions, rotation_between)
 from ftm_jax.metrics.dynamic import (acceleration_map, acceleration_radius,
@@ -15,7 +15,7 @@ from ftm_jax.metrics.spec import FingerSpec
 
 __all__ = [
     "Assessment", "FingerSpec", "PAPER_DIRECTIONS", "PAPER_WEIGHTS", "acceleration_map",
-    "acceleration_radius", "assess", "dynamic_manipulability_index", "fingertip_manipulability",
+    "acceleration_radius", "assess", "assess_batch", "dynamic_manipulability_index", "fingertip_manipulability",
     "force_index", "hemisphere_directions", "joint_limit_index", "joint_penalty", "peak_forces",
     "pinv_transpose", "presets", "rotate_directions", "rotation_between", "torque_facets",
 ]

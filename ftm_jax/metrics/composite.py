@@ -11,6 +11,7 @@ from typing import NamedTuple
 import chex
 import jax.numpy as jnp
 
+from ftm_jax.geometry import linalg
 from ftm_jax.metrics import dynamic, force, joint_limits
 from ftm_jax.metrics.spec import FingerSpec
 
@@ -65,9 +66,47 @@ def assess(spec: FingerSpec, jac, mass, q, *, bias=None, model: str = "projectio
     An :class:`Assessment`.
   """
   chex.assert_shape(q, (spec.num_joints,))
-  z, hit = force.peak_forces(jac, spec.coupling, spec.f_min, spec.f_max, spec.directions,
-                             model=model, bias=bias, with_hit=True)
+  chex.assert_shape(jac, (3, spec.num_joints))
+  chex.assert_shape(mass, (spec.num_joints, spec.num_joints))
+  return _assess_trailing(spec, jac, mass, q, bias, model)
+
+
+def _assess_trailing(spec, jac, mass, q, bias, model):
+  dt = jnp.result_type(float)
+  c = jnp.asarray(spec.coupling, dt)
+  z, hit = force.peak_forces_batched(jnp.asarray(jac, dt), c, spec.f_min, spec.f_max,
+                                     jnp.asarray(spec.directions, dt), model=model, bias=bias)
   fi = force.weighted_mean(z, spec.weights)
-  radius = dynamic.acceleration_radius(jac, mass, spec.coupling, spec.f_min, spec.f_max, bias=bias)
-  jli = joint_limits.joint_limit_index(q, spec.q_min, spec.q_max)
+  radius = dynamic.acceleration_radius_batched(jnp.asarray(jac, dt), jnp.asarray(mass, dt), c,
+                                               spec.f_min, spec.f_max, bias=bias)
+  jli = linalg.prod_leading(joint_limits.joint_penalty(jnp.asarray(q, dt), spec.q_min, spec.q_max))
   return Assessment(z, hit, fi, radius, jli)
+
+
+def assess_batch(spec: FingerSpec, jac, mass, q, *, bias=None,
+                 model: str = "projection") -> Assessment:
+  """:func:`assess` for a batch of B configurations, computed in a trailing-batch layout.
+
+  Same values as ``jax.vmap(assess)``, but the batch is moved to the innermost axis so that the
+  exact zonotope arithmetic vectorises over configurations (see :mod:`ftm_jax.geometry.linalg`);
+  this is the form the map builder uses.
+
+  Args:
+    spec: the finger's :class:`FingerSpec`.
+    jac: (B, 3, m) Jacobians.
+    mass: (B, m, m) mass matrices.
+    q: (B, m) configurations.
+    bias: optional (B, m) joint-torque biases.
+    model: fingertip force set.
+
+  Returns:
+    An :class:`Assessment` with a leading batch axis on every field.
+  """
+  m = spec.num_joints
+  chex.assert_rank([jac, mass, q], [3, 3, 2])
+  chex.assert_shape(jac, (None, 3, m))
+  chex.assert_shape(mass, (None, m, m))
+  chex.assert_shape(q, (None, m))
+  move = lambda x: None if x is None else jnp.moveaxis(x, 0, -1)
+  a = _assess_trailing(spec, move(jac), move(mass), move(q), move(bias), model)
+  return Assessment(*(jnp.moveaxis(x, -1, 0) for x in a))

@@ -23,8 +23,16 @@ def _as_float(x):
 
 
 def acceleration_map(jac, mass):
-  """``J M^{-1}`` (3, m) for an SPD mass matrix, by an unrolled Cholesky solve."""
-  return linalg.spd_solve(mass, jac.T).T
+  """``J M^{-1}`` (3, m, *batch) for an SPD mass matrix (m, m, *batch), by an unrolled Cholesky
+  solve."""
+  return linalg.transpose(linalg.spd_solve(mass, linalg.transpose(jac)))
+
+
+def acceleration_radius_batched(jac, mass, coupling, f_min, f_max, *, bias=None):
+  """:func:`acceleration_radius` for a trailing batch: jac (3, m, *batch), mass (m, m, *batch)."""
+  p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
+  p_acc = zt.linear_image(acceleration_map(jac, mass), p_tau)
+  return zt.inscribed_radius(zt.facets(p_acc))
 
 
 def acceleration_radius(jac, mass, coupling, f_min, f_max, *, bias=None):
@@ -54,9 +62,10 @@ def acceleration_radius(jac, mass, coupling, f_min, f_max, *, bias=None):
   chex.assert_axis_dimension(jac, 0, 3)
   chex.assert_shape(mass, (jac.shape[1], jac.shape[1]))
   chex.assert_equal(coupling.shape[0], jac.shape[1])
-  p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
-  p_acc = zt.linear_image(acceleration_map(jac, mass), p_tau)
-  return zt.inscribed_radius(zt.facets(p_acc))
+  if bias is not None:
+    bias = _as_float(bias)
+    chex.assert_shape(bias, (jac.shape[1],))
+  return acceleration_radius_batched(jac, mass, coupling, f_min, f_max, bias=bias)
 
 
 def dynamic_manipulability_index(radius, r_max):

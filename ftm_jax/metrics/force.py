@@ -35,27 +35,28 @@ def _as_float(x):
 
 
 def _thin_qr(jac: jnp.ndarray):
-  """Unrolled thin QR ``J^T = Q R`` of a (3, m) J by Gram-Schmidt applied twice.
+  """Unrolled thin QR ``J^T = Q R`` of a (3, m, *batch) J by Gram-Schmidt applied twice.
 
   Returns:
-    ``(qt, r, ok)``: ``qt = Q^T`` (3, m) with orthonormal rows (a row is 0 where J has no component
-    beyond the previous rows), ``r`` (3, 3) upper triangular, and ``ok`` False where ``J J^T``
-    is singular to working precision (``det(J J^T) = det(R)^2 <= 10 eps (tr(J J^T)/3)^3``).
-    Everything stays finite, with finite derivatives, also for rank-deficient J.
+    ``(qt, r, ok)``: ``qt = Q^T`` (3, m, *batch) with orthonormal rows (a row is 0 where J has no
+    component beyond the previous rows), ``r`` (3, 3, *batch) upper triangular, and ``ok`` (*batch)
+    False where ``J J^T`` is singular to working precision
+    (``det(J J^T) = det(R)^2 <= 10 eps (tr(J J^T)/3)^3``). Everything stays finite, with finite
+    derivatives, also for rank-deficient J.
   """
   eps = jnp.finfo(jac.dtype).eps
-  sq_norm = jnp.sum(jac * jac)  # tr(J J^T)
-  zero = jnp.zeros((), jac.dtype)
+  sq_norm = linalg.sum_leading(linalg.sum_leading(jac * jac))  # tr(J J^T)
+  zero = jnp.zeros(jac.shape[2:], jac.dtype)
   q, r = [], [[zero] * 3 for _ in range(3)]  # row k of J = sum_j r[j][k] q_j
   for k in range(3):
     v = jac[k]
     coef = [zero] * k
     for _ in range(2):  # "twice is enough": Q orthonormal to working precision
       for j in range(k):
-        c = jnp.sum(q[j] * v)
+        c = linalg.sum_leading(q[j] * v)
         v = v - c * q[j]
         coef[j] = coef[j] + c
-    n2 = jnp.sum(v * v)
+    n2 = linalg.sum_leading(v * v)
     pos = n2 > 100.0 * eps * eps * sq_norm  # more than rounding noise
     nrm = jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
     q.append(jnp.where(pos, v, 0.0) / jnp.where(pos, nrm, 1.0))
@@ -68,17 +69,19 @@ def _thin_qr(jac: jnp.ndarray):
 
 
 def pinv_transpose(jac: jnp.ndarray):
-  """``J^{+T} = (J J^T)^{-1} J = R^{-1} Q^T`` for a full-row-rank (3, m) J, from ``J^T = Q R``.
+  """``J^{+T} = (J J^T)^{-1} J = R^{-1} Q^T`` for a full-row-rank (3, m, *batch) J, from
+  ``J^T = Q R``.
 
   The QR route keeps the error at ~``cond(J) eps``; inverting ``J J^T`` would square the condition
   number (relative errors ~1e-7 at ``cond(J) = 1e5`` in float64).
 
   Args:
-    jac: (3, m) translational Jacobian.
+    jac: (3, m, *batch) translational Jacobian.
 
   Returns:
-    ``(A, ok)``: A (3, m) with ``A^T = J^+``, and ``ok`` False where ``J J^T`` is singular to working
-    precision (``det(J J^T) <= 10 eps (tr(J J^T)/3)^3``); A is then finite but meaningless.
+    ``(A, ok)``: A (3, m, *batch) with ``A^T = J^+``, and ``ok`` (*batch) False where ``J J^T`` is
+    singular to working precision (``det(J J^T) <= 10 eps (tr(J J^T)/3)^3``); A is then finite but
+    meaningless.
   """
   qt, r, ok = _thin_qr(jac)
   diag = [jnp.where(ok, r[k, k], 1.0) for k in range(3)]
@@ -98,6 +101,32 @@ def _check(jac, coupling, directions):
 def torque_facets(coupling, f_min, f_max) -> zt.HalfSpaces:
   """Facets of the (unbiased) torque zonotope ``P_tau = C [f_min, f_max]^n`` in R^m (eq. 13)."""
   return zt.facets(zt.box_zonotope(_as_float(coupling), f_min, f_max))
+
+
+def peak_forces_batched(jac, coupling, f_min, f_max, directions, *, model="projection", bias=None):
+  """:func:`peak_forces` for a trailing batch: jac (3, m, *batch), bias (m, *batch) or None.
+
+  Returns:
+    ``(forces (r, *batch), hit (r, *batch))``.
+  """
+  if model == "projection":
+    # P = J^{+T} P_tau = R^{-1} W with W = Q^T P_tau (J^T = Q R), and z d in P iff z (R d) in W.
+    # Shooting along R d in W keeps the error at ~cond(J) eps; the facets of J^{+T} P_tau itself
+    # (generators nearly parallel when J is near-singular) would lose ~cond(J)^2 eps.
+    qt, r, ok = _thin_qr(jac)
+    p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
+    h = zt.facets(zt.linear_image(qt, p_tau))
+    rays = zt.ray_lengths(h, linalg.matmul(directions, linalg.transpose(r)))  # rows R d_i
+    hit = rays.hit & ok[None]
+  elif model == "equilibrium":
+    h = torque_facets(coupling, f_min, f_max)
+    if bias is not None:
+      h = zt.shift(h, -bias)
+    rays = zt.ray_lengths(h, linalg.matmul(directions, jac))  # J^T d_i for every i
+    hit = rays.hit
+  else:
+    raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+  return jnp.where(hit, rays.length, 0.0), hit
 
 
 def peak_forces(jac, coupling, f_min, f_max, directions, *, model: str = "projection", bias=None,
@@ -130,31 +159,18 @@ def peak_forces(jac, coupling, f_min, f_max, directions, *, model: str = "projec
   """
   jac, coupling, directions = _as_float(jac), _as_float(coupling), _as_float(directions)
   _check(jac, coupling, directions)
-  if model == "projection":
-    # P = J^{+T} P_tau = R^{-1} W with W = Q^T P_tau (J^T = Q R), and z d in P iff z (R d) in W.
-    # Shooting along R d in W keeps the error at ~cond(J) eps; the facets of J^{+T} P_tau itself
-    # (generators nearly parallel when J is near-singular) would lose ~cond(J)^2 eps.
-    qt, r, ok = _thin_qr(jac)
-    p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
-    h = zt.facets(zt.linear_image(qt, p_tau))
-    rays = zt.ray_lengths(h, linalg.mm(directions, r.T))  # rows R d
-    hit = rays.hit & ok
-  elif model == "equilibrium":
-    h = torque_facets(coupling, f_min, f_max)
-    if bias is not None:
-      h = zt.shift(h, -_as_float(bias))
-    rays = zt.ray_lengths(h, linalg.mm(directions, jac))
-    hit = rays.hit
-  else:
-    raise ValueError(f"model must be one of {MODELS}, got {model!r}")
-  forces = jnp.where(hit, rays.length, 0.0)
+  if bias is not None:
+    bias = _as_float(bias)
+    chex.assert_shape(bias, (jac.shape[1],))
+  forces, hit = peak_forces_batched(jac, coupling, f_min, f_max, directions, model=model, bias=bias)
   return (forces, hit) if with_hit else forces
 
 
 def weighted_mean(values, weights):
-  """``sum_i w_i v_i / sum_i w_i``: eq. 17's ``1/||w||`` read as the L1 norm (NOTES.md)."""
-  weights = _as_float(weights)
-  return jnp.sum(weights * values, axis=-1) / jnp.sum(weights, axis=-1)
+  """``sum_i w_i v_i / sum_i w_i`` over the leading axis of values (r, *batch): eq. 17's ``1/||w||``
+  read as the L1 norm (NOTES.md)."""
+  weights = linalg.pad_batch(_as_float(weights), 1, jnp.ndim(values) - 1)
+  return linalg.sum_leading(weights * values) / jnp.sum(weights, axis=0)
 
 
 def force_index(jac, coupling, f_min, f_max, directions, weights, *, model: str = "projection",

@@ -10,15 +10,21 @@ from __future__ import annotations
 import chex
 import jax.numpy as jnp
 
+from ftm_jax.geometry import linalg
+
 
 def joint_penalty(q, q_min, q_max):
-  """Per-joint penalty ``P_{q,i} = 1 / sqrt(1 + |grad h(q_i)|)`` (eqs. 21-22), elementwise.
+  """Per-joint penalty ``P_{q,i} = 1 / sqrt(1 + |grad h(q_i)|)`` (eqs. 21-22), elementwise; q may
+  carry a trailing batch, q (m, *batch) with limits (m,).
 
   ``grad h = (q_max - q_min)^2 (2q - q_max - q_min) / (4 (q_max - q)^2 (q_min - q)^2)``. Written as
   ``sqrt(den / (den + num))`` so it is exact and finite up to the limits: 1 at mid-range, 0 at and
   beyond either limit.
   """
   q, q_min, q_max = (jnp.asarray(x, dtype=jnp.result_type(float)) for x in (q, q_min, q_max))
+  nb = max(q.ndim - 1, 0)
+  q_min = linalg.pad_batch(q_min, q_min.ndim, nb) if q_min.ndim == 1 else q_min
+  q_max = linalg.pad_batch(q_max, q_max.ndim, nb) if q_max.ndim == 1 else q_max
   num = (q_max - q_min) ** 2 * jnp.abs(2 * q - q_max - q_min)
   den = 4 * (q_max - q) ** 2 * (q_min - q) ** 2
   inside = (q > q_min) & (q < q_max)
@@ -41,4 +47,4 @@ def joint_limit_index(q, q_min, q_max):
     Li et al. 2024, eq. 23.
   """
   chex.assert_rank(q, 1)
-  return jnp.prod(joint_penalty(q, q_min, q_max), axis=-1)
+  return linalg.prod_leading(joint_penalty(q, q_min, q_max))
