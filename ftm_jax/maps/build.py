@@ -75,14 +75,16 @@ def voxel_index(grid: Grid, tips):
 
 
 def update_state(state: VoxelState, flat, valid, q, a: composite.Assessment) -> VoxelState:
-  """Fold a chunk of B candidates into the per-voxel best (ties: the later candidate in the chunk)."""
+  """Fold a chunk of B candidates into the per-voxel best (ties: the earliest candidate)."""
   v = state.score.shape[0]
   b = flat.shape[0]
   score = jnp.where(valid, a.score(), -1.0)
   seg = jnp.where(valid, flat, v)  # invalid candidates go to an overflow segment
   best = jax.ops.segment_max(score, seg, num_segments=v + 1)
   top = valid & (score == best[seg])
-  win = jax.ops.segment_max(jnp.where(top, jnp.arange(b), -1), seg, num_segments=v + 1)[:v]
+  # ties go to the earliest candidate, as across chunks (strict improvement), so the result does not
+  # depend on how candidates are split into chunks or over devices
+  win = jax.ops.segment_min(jnp.where(top, jnp.arange(b), b), seg, num_segments=v + 1)[:v]
   best = best[:v]
   improve = best > state.score
   win = jnp.clip(win, 0, b - 1)
@@ -182,6 +184,57 @@ def make_grid(lo, hi, voxel_size: float, *, margin_voxels: int = 2, margin_fract
               shape=tuple(int(s) for s in (i1 - i0 + 1)))
 
 
+def combine_states(st: VoxelState, axis: str) -> VoxelState:
+  """Merge per-device states inside ``shard_map``: per voxel the best score wins, ties to the lowest
+  device index (which holds the earliest candidates); counts and ``outside`` add, R_max is the max.
+  The winner's fields are copied exactly (a sum with zeros), so N devices give the 1-device map."""
+  best = jax.lax.pmax(st.score, axis)
+  me = jax.lax.axis_index(axis)
+  owner = jax.lax.pmin(jnp.where(st.score == best, me, jnp.iinfo(jnp.int32).max), axis)
+  mine = me == owner
+
+  def pick(x):
+    mask = mine.reshape(mine.shape + (1,) * (x.ndim - 1))
+    return jax.lax.psum(jnp.where(mask, x, jnp.zeros_like(x)), axis)
+
+  return VoxelState(score=best, q=pick(st.q), fi=pick(st.fi), radius=pick(st.radius),
+                    jli=pick(st.jli), peak_forces=pick(st.peak_forces),
+                    counts=jax.lax.psum(st.counts, axis), r_max=jax.lax.pmax(st.r_max, axis),
+                    outside=jax.lax.psum(st.outside, axis))
+
+
+def run_chunks(make_body, env, states, n_chunks: int, devices=None):
+  """``lax.scan`` of ``make_body(*env)`` over chunk indices 0..n_chunks-1, on one device or split
+  into contiguous blocks over ``devices`` with ``shard_map`` and merged by :func:`combine_states`.
+
+  Args:
+    make_body: ``make_body(*env) -> body(states, chunk_index) -> (states, None)``.
+    env: tuple of arrays/pytrees the body needs (replicated on every device).
+    states: initial per-finger states (a tuple of :class:`VoxelState`).
+    n_chunks: number of chunks.
+    devices: None or a list of devices; more than one shards the chunks over a 1-D mesh.
+
+  Returns:
+    The final states (replicated).
+  """
+  if not devices or len(devices) == 1:
+    out, _ = jax.lax.scan(make_body(*env), states, jnp.arange(n_chunks))
+    return out
+  from jax.sharding import Mesh, PartitionSpec as P
+  nd = len(devices)
+  per = math.ceil(n_chunks / nd)
+  ids = jnp.arange(nd * per).reshape(nd, per)  # device d: chunks d*per .. (d+1)*per-1
+  mesh = Mesh(np.asarray(devices), ("d",))
+
+  def local(env, states, ids):
+    out, _ = jax.lax.scan(make_body(*env), states, ids[0])
+    return tuple(combine_states(st, "d") for st in out)
+
+  fn = jax.shard_map(local, mesh=mesh, in_specs=(P(), P(), P("d")), out_specs=P(),
+                     check_vma=False)
+  return fn(env, states, ids)
+
+
 def _finish(state: VoxelState, r_ref):
   """Normalise the DMI by R_max (or by ``r_ref`` where it is > 0) and form FtM (eq. 24); zero out
   unreachable voxels."""
@@ -193,7 +246,8 @@ def _finish(state: VoxelState, r_ref):
   return reach, dmi, ftm
 
 
-def _sample_program(hand, prob, grids, *, candidates, chunk, model, gravity, progress):
+def _sample_program(hand, prob, grids, *, candidates, chunk, model, gravity, progress,
+                    devices=None):
   n_chunks = max(1, math.ceil(candidates / chunk))
   dim = sum(prob.dims)
 
@@ -202,7 +256,10 @@ def _sample_program(hand, prob, grids, *, candidates, chunk, model, gravity, pro
     states = tuple(init_state(g, m, np.shape(s.directions)[0], dtype)
                    for g, m, s in zip(grids, prob.dims, specs))
 
-    def body(states, c):
+    def make_body(mx, specs, key):
+      return lambda states, c: body(mx, specs, key, states, c)
+
+    def body(mx, specs, key, states, c):
       u = sampling.rd_points(key, c * chunk, chunk, dim, dtype)
       valid_n = (c * chunk + jnp.arange(chunk)) < candidates
       qs = [jax.vmap(sampling.configurations, in_axes=(0, None, None))(p, s.q_min, s.q_max)
@@ -218,7 +275,7 @@ def _sample_program(hand, prob, grids, *, candidates, chunk, model, gravity, pro
         jax.debug.callback(progress, c + 1, n_chunks)
       return tuple(new), None
 
-    states, _ = jax.lax.scan(body, states, jnp.arange(n_chunks))
+    states = run_chunks(make_body, (mx, specs, key), states, n_chunks, devices)
     return tuple((st, *_finish(st, r)) for st, r in zip(states, r_refs))
 
   return jax.jit(run), n_chunks * chunk
@@ -256,7 +313,8 @@ def dls_step(jac, err, q, q_min, q_max, *, damping: float = 1e-2, max_step: floa
   return jnp.clip(q + dq, q_min + 1e-6 * span, q_max - 1e-6 * span)
 
 
-def _ik_program(hand, prob, grids, targets, *, seeds, chunk, iterations, model, gravity, progress):
+def _ik_program(hand, prob, grids, targets, *, seeds, chunk, iterations, model, gravity, progress,
+                devices=None):
   """IK candidates: for every target voxel centre, ``seeds`` random starts, fixed-iteration DLS."""
   t_max = max(len(t) for t in targets)
   items = t_max * seeds
@@ -271,11 +329,14 @@ def _ik_program(hand, prob, grids, targets, *, seeds, chunk, iterations, model, 
                    for g, m, s in zip(grids, prob.dims, specs))
     tg = [jnp.asarray(t, dtype) for t in tgt]
     rl = [jnp.asarray(r) for r in real]
-    kin_only = lambda qs: kinematics_from_qpos(
-        mx, _qpos(hand, prob, mx, qs), prob.index, hand.frame_rotation, hand.frame_origin,
-        mass=False)
 
-    def body(states, c):
+    def make_body(mx, specs, key):
+      return lambda states, c: body(mx, specs, key, states, c)
+
+    def body(mx, specs, key, states, c):
+      kin_only = lambda qs: kinematics_from_qpos(
+          mx, _qpos(hand, prob, mx, qs), prob.index, hand.frame_rotation, hand.frame_origin,
+          mass=False)
       item = c * chunk + jnp.arange(chunk)
       live = item < items
       ti = jnp.minimum(item // seeds, t_max - 1)
@@ -303,7 +364,7 @@ def _ik_program(hand, prob, grids, targets, *, seeds, chunk, iterations, model, 
         jax.debug.callback(progress, c + 1, n_chunks)
       return tuple(new), None
 
-    states, _ = jax.lax.scan(body, states, jnp.arange(n_chunks))
+    states = run_chunks(make_body, (mx, specs, key), states, n_chunks, devices)
     return tuple((st, *_finish(st, r)) for st, r in zip(states, r_refs))
 
   return jax.jit(run), items
@@ -347,7 +408,7 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
               method: str = "sample", key=None, chunk_size: int = 1 << 14,
               model: str = "projection", gravity: bool = False, ik_iterations: int = 40,
               prepass: int = 1 << 16, grids: dict | None = None, r_max: dict | None = None,
-              progress: Callable[[int, int], None] | None = None):
+              devices=None, progress: Callable[[int, int], None] | None = None):
   """Build the FtM map of one finger, several, or the whole hand (paper Sec. III-E).
 
   Args:
@@ -370,6 +431,9 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
     grids: optional finger -> :class:`Grid` to use instead of sizing one.
     r_max: optional finger -> reference R_max for the DMI normalisation (eq. 20), to compare maps on
       one scale (different candidate counts, designs); default: each finger's own largest R.
+    devices: None (the default device) or a list of JAX devices (e.g. ``jax.devices()``): the
+      candidate chunks are split over a 1-D device mesh with ``shard_map`` and the per-voxel
+      selection merged across devices; the map equals the one-device map for the same key.
     progress: optional ``callback(done_chunks, total_chunks)`` called from inside the computation.
 
   Returns:
@@ -392,7 +456,7 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
   if method == "sample":
     candidates = int(candidates or (1 << 20))
     fn, total = _sample_program(hand, prob, glist, candidates=candidates, chunk=chunk_size,
-                                model=model, gravity=gravity, progress=progress)
+                                model=model, gravity=gravity, progress=progress, devices=devices)
   else:
     seeds = int(candidates or 16)
     pre = build_map(hand, list(names), voxel_size=voxel_size, candidates=prepass, method="sample",
@@ -404,21 +468,26 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
       targets.append(g.origin + g.voxel_size * idx)
     fn, total = _ik_program(hand, prob, glist, targets, seeds=seeds, chunk=chunk_size,
                             iterations=ik_iterations, model=model, gravity=gravity,
-                            progress=progress)
+                            progress=progress, devices=devices)
     candidates = seeds
   cache = hand.__dict__.setdefault("_map_programs", {})
   ckey = (method, names, tuple((tuple(g.origin.tolist()), g.voxel_size, g.shape) for g in glist),
           candidates, chunk_size, model, gravity, ik_iterations, progress,
+          None if not devices else tuple(str(d) for d in devices),
           str(hand.mjx_model.body_pos.dtype), None if method == "sample" else
           hashlib.sha256(b"".join(np.ascontiguousarray(t).tobytes() for t in targets)).hexdigest())
   t1 = time.perf_counter()
   r_refs = tuple(jnp.asarray((r_max or {}).get(n, 0.0), hand.mjx_model.body_pos.dtype)
                  for n in names)
+  args = (hand.mjx_model, specs, k_run, r_refs)
+  if devices and len(devices) > 1:
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+    args = jax.device_put(args, NamedSharding(Mesh(np.asarray(devices), ("d",)), P()))
   if ckey not in cache:
-    cache[ckey] = fn.lower(hand.mjx_model, specs, k_run, r_refs).compile()
+    cache[ckey] = fn.lower(*args).compile()
   compile_s = time.perf_counter() - t1
   t2 = time.perf_counter()
-  out = cache[ckey](hand.mjx_model, specs, k_run, r_refs)
+  out = cache[ckey](*args)
   jax.block_until_ready(out)
   run_s = time.perf_counter() - t2
   seconds = time.perf_counter() - t0
