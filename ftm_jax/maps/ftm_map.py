@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+import zlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -191,7 +192,7 @@ def load_map(path) -> FtmMap:
   try:
     with np.load(path, allow_pickle=False) as z:
       data = {k: z[k] for k in z.files}
-  except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
+  except (zipfile.BadZipFile, zlib.error, OSError, ValueError, EOFError) as e:
     raise FtmError(f"not a readable ftm_jax map (damaged or not an .npz file): {e}",
                    source=path) from None
   if "metadata" not in data:

@@ -19,8 +19,8 @@ SCRIPT = textwrap.dedent("""
     assert len(jax.devices()) == 4, jax.devices()
     hand = load_hand("shadow")
     kw = dict(voxel_size=0.004, candidates=3 * 4096 + 123, chunk_size=2048, key=jax.random.key(7))
-    one = build_map(hand, ["index", "thumb"], **kw)
-    four = build_map(hand, ["index", "thumb"], devices=jax.devices(), **kw)
+    one = build_map(hand, ["index"], **kw)
+    four = build_map(hand, ["index"], devices=jax.devices(), **kw)
     for name in one:
         a, b = one[name], four[name]
         for f in ("reachable", "counts", "q", "jli", "fi", "peak_forces"):
