@@ -112,7 +112,10 @@ def bundled_spec_path(name: str) -> Path:
   """Path of a bundled hand's spec (works for editable and normal installs)."""
   if name not in BUNDLED:
     raise FtmError(f"unknown bundled hand {name!r}; bundled: {sorted(BUNDLED)}")
-  res = importlib.resources.files("ftm_jax.assets").joinpath(BUNDLED[name])
+  try:
+    res = importlib.resources.files("ftm_jax.assets").joinpath(BUNDLED[name])
+  except ModuleNotFoundError:  # running from a source tree that is not installed
+    res = Path(__file__).resolve().parents[2] / "assets" / BUNDLED[name]
   return Path(str(res))
 
 

@@ -1,0 +1,204 @@
+"""End-to-end map benchmark: whole-hand and single-finger FtM maps of the bundled Shadow Hand.
+
+Cases (each in a fresh subprocess, which also gives its peak memory):
+
+* ``ftm_jax/sample``: ``build_map(hand, fingers, voxel_size, candidates, method="sample")``: quasi-random
+  candidates, MJX kinematics of all requested fingers in one pass, exact metrics, per-voxel selection,
+  one compiled call. Timed on a second call (compile measured apart); ``run_s`` is the compiled
+  program alone, ``wall_s`` the whole ``build_map`` call (grid sizing pass, transfers, arrays).
+* ``ftm_jax/ik``: the same with ``method="ik"`` (the paper's way: DLS IK from random seeds to each
+  voxel centre).
+* ``mujoco+pycapacity``: what a user would do today on the same candidate kind: MuJoCo's C API for the
+  kinematics of a hand configuration, then per finger pycapacity's ``hyper_plane_shift_method`` for
+  the force zonotope (peak forces along the 9 directions from its H-representation) and
+  ``human.acceleration_polytope`` for the DMI radius, JLI in numpy. Timed on a sample of hand
+  configurations and scaled linearly to the candidate count of the ftm_jax case (stated in the
+  result as ``projected``): per-voxel selection is not included, which favours the baseline.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from benchmarks import common
+
+NAME = "map"
+MODULE = "benchmarks.bench_map"
+
+FULL = dict(voxel_size=0.002, candidates=[1 << 22], index_candidates=[1 << 20], ik_seeds=4,
+            ik_fingers=["index"], baseline_sample=100, chunk=1 << 14, repeats=2)
+QUICK = dict(voxel_size=0.004, candidates=[1 << 13], index_candidates=[], ik_seeds=2,
+             ik_fingers=["index"], baseline_sample=5, chunk=1 << 12, repeats=1)
+
+
+def _ftm_case(case: dict) -> dict:
+  import jax
+  from ftm_jax.hand.model import load_hand
+  from ftm_jax.maps import build_map
+
+  hand = load_hand("shadow")
+  fingers = None if case["fingers"] == "all" else case["fingers"]
+  kw = dict(voxel_size=case["voxel_size"], candidates=case["candidates"], method=case["method"],
+            chunk_size=case["chunk"], key=jax.random.key(case["seed"]))
+  if case["method"] == "ik":
+    kw["ik_iterations"] = case.get("ik_iterations", 20)
+  t0 = time.perf_counter()
+  first = build_map(hand, fingers, **kw)
+  first_wall = time.perf_counter() - t0
+  runs = []
+  for _ in range(case["repeats"]):
+    t = time.perf_counter()
+    maps = build_map(hand, fingers, **kw)
+    wall = time.perf_counter() - t
+    meta = next(iter(maps.values())).metadata
+    runs.append({"wall_s": wall, "run_s": meta["run_seconds"]})
+  memory = common.memory_snapshot()
+  meta0 = next(iter(first.values())).metadata
+  per_finger = {}
+  for name, m in maps.items():
+    s = m.summary()
+    per_finger[name] = {"reachable_voxels": s["voxels"], "fi": s["fi"], "dmi": s["dmi"],
+                        "jli": s["jli"], "ftm": s["ftm"], "grid": list(m.shape),
+                        "candidates_in_grid": int(m.counts.sum())}
+  voxels = sum(v["reachable_voxels"] for v in per_finger.values())
+  finger_candidates = sum(v["candidates_in_grid"] for v in per_finger.values())
+  run = sorted(r["run_s"] for r in runs)
+  wall = sorted(r["wall_s"] for r in runs)
+  evaluated = int(meta0["evaluated"]) * len(maps)
+  return {
+      "fingers": list(maps), "per_finger": per_finger, "reachable_voxels": voxels,
+      "finger_candidates_evaluated": evaluated,
+      "candidates_per_reachable_voxel": finger_candidates / max(voxels, 1),
+      "compile_s": meta0["compile_seconds"], "first_call_wall_s": first_wall,
+      "run_s": {"min": run[0], "median": float(np.median(run)), "max": run[-1], "all": run},
+      "wall_s": {"min": wall[0], "median": float(np.median(wall)), "max": wall[-1], "all": wall},
+      "throughput_finger_candidates_per_s": evaluated / float(np.median(run)),
+      "dtype": meta0["dtype"], "_memory": memory,
+  }
+
+
+def _baseline_case(case: dict) -> dict:
+  import mujoco
+  from pycapacity import algorithms as pa
+  from pycapacity import human as ph
+  from ftm_jax.hand.model import load_hand
+
+  hand = load_hand("shadow")
+  m, d = hand.mj_model, mujoco.MjData(hand.mj_model)
+  rot, org = hand.frame_rotation, hand.frame_origin
+  rng = np.random.default_rng(case["seed"])
+  fingers = list(hand.fingers)
+  specs = {n: hand.fingers[n].spec for n in fingers}
+  full = np.zeros((m.nv, m.nv))
+  jacp = np.zeros((3, m.nv))
+  n = case["n"]
+  qs = {f: rng.uniform(hand.fingers[f].q_min, hand.fingers[f].q_max,
+                       (n, hand.fingers[f].num_joints)) for f in fingers}
+
+  def one_finger(f, jac, mass, q):
+    s = specs[f]
+    c = np.asarray(s.coupling)
+    h, dd = pa.hyper_plane_shift_method(np.linalg.pinv(jac).T @ c, s.f_min, s.f_max)
+    h, dd = np.asarray(h), np.asarray(dd).ravel()
+    hu = h @ np.asarray(s.directions).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+      z = np.where(hu > 1e-12, dd[:, None] / hu, np.inf).min(axis=0)
+    fi = float(np.asarray(s.weights) @ z / np.sum(s.weights))
+    poly = ph.acceleration_polytope(jac, c, mass, s.f_min, s.f_max)
+    radius = max(0.0, float(np.min(poly.d)))
+    num = (s.q_max - s.q_min) ** 2 * np.abs(2 * q - s.q_max - s.q_min)
+    den = 4 * (s.q_max - q) ** 2 * (s.q_min - q) ** 2
+    jli = float(np.prod(np.sqrt(den / (den + num))))
+    return fi, radius, jli
+
+  t0 = time.perf_counter()
+  for k in range(n):
+    d.qpos[:] = hand.qpos0
+    for f in fingers:
+      d.qpos[hand.fingers[f].qpos_adr] = qs[f][k]
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    mujoco.mj_crb(m, d)
+    mujoco.mj_fullM(m, d, full)
+    for f in fingers:
+      fo = hand.fingers[f]
+      x = d.xpos[fo.tip_body] + d.xmat[fo.tip_body].reshape(3, 3) @ fo.tip_offset
+      mujoco.mj_jac(m, d, jacp, None, x, fo.tip_body)
+      one_finger(f, rot.T @ jacp[:, fo.dof_adr], full[np.ix_(fo.dof_adr, fo.dof_adr)], qs[f][k])
+  elapsed = time.perf_counter() - t0
+  return {"hand_configs_timed": n, "finger_candidates_timed": n * len(fingers),
+          "seconds": elapsed, "seconds_per_finger_candidate": elapsed / (n * len(fingers)),
+          "_memory": common.memory_snapshot()}
+
+
+def run_case(case: dict) -> dict:
+  return _ftm_case(case) if case["kind"] == "ftm_jax" else _baseline_case(case)
+
+
+def add_arguments(p) -> None:
+  p.add_argument("--candidates", type=int, nargs="*", help="whole-hand sample candidates")
+  p.add_argument("--index-candidates", type=int, nargs="*", help="index-finger sample candidates")
+  p.add_argument("--ik-seeds", type=int, help="IK seeds per voxel (0: no IK case)")
+  p.add_argument("--ik-fingers", nargs="*", help="fingers of the IK case ('all' for every one)")
+  p.add_argument("--voxel-size", type=float)
+  p.add_argument("--baseline-sample", type=int)
+  p.add_argument("--chunk", type=int)
+
+
+def main(args) -> list:
+  p = dict(QUICK if args.quick else FULL)
+  for key in ("candidates", "index_candidates", "ik_seeds", "ik_fingers", "voxel_size",
+              "baseline_sample", "chunk", "repeats"):
+    val = getattr(args, key, None)
+    if val is not None:
+      p[key] = val
+  started, load0 = common.utc_now(), common.load_average()
+  base = dict(voxel_size=p["voxel_size"], chunk=p["chunk"], repeats=p["repeats"], seed=args.seed)
+  cases = [dict(kind="ftm_jax", fingers="all", method="sample", candidates=n,
+                label=f"whole hand sample n={n}", **base) for n in p["candidates"]]
+  cases += [dict(kind="ftm_jax", fingers=["index"], method="sample", candidates=n,
+                 label=f"index sample n={n}", **base) for n in p["index_candidates"]]
+  if p["ik_seeds"]:
+    fl = "all" if p["ik_fingers"] == ["all"] else p["ik_fingers"]
+    cases.append(dict(kind="ftm_jax", fingers=fl, method="ik", candidates=p["ik_seeds"],
+                      label=f"{fl} ik seeds={p['ik_seeds']}", **base))
+  results = common.run_cases(MODULE, cases, x64=False, isolate=not args.quick, timeout_s=3000)
+  baseline = common.run_cases(MODULE, [dict(kind="baseline", n=p["baseline_sample"],
+                                             seed=args.seed, label="mujoco+pycapacity")],
+                              x64=True, isolate=True)
+  everything = results + baseline
+  device = common.device_tag(args, everything)
+  b = baseline[0]
+  entries = []
+  for r in results:
+    e = {"name": f"ftm_jax/{r['case']['method']}", "label": r["case"]["label"], **r}
+    if "error" not in r and "error" not in b:
+      projected = b["seconds_per_finger_candidate"] * r["finger_candidates_evaluated"]
+      e["baseline_projected_s"] = projected
+      e["speedup_vs_mujoco_pycapacity"] = projected / r["run_s"]["median"]
+      mem = r.get("memory", {})
+      e["peak_memory_bytes"] = mem.get("device_peak_bytes") or mem.get("host_peak_rss_bytes")
+    entries.append(e)
+  payload = common.header(NAME, args, everything, started, load0)
+  payload.update({
+      "sizes": p,
+      "cases": entries,
+      "baseline": {"name": "mujoco+pycapacity", **b,
+                   "note": "timed on a sample of hand configurations and scaled linearly to each "
+                           "case's evaluated finger candidates; no per-voxel selection"},
+      "goal": "whole-hand 2 mm map under 10 s on the 2-core CPU after compilation, under 0.5 s "
+              "on an H100, at least 1000x the pycapacity pipeline",
+  })
+  path = common.write_result(NAME, device, "f32", payload)
+  for e in entries:
+    if "error" in e:
+      print(f"  {e['label']}: ERROR {e['error'][:300]}")
+      continue
+    print(f"  {e['label']}: run {e['run_s']['median']:.3f} s, wall {e['wall_s']['median']:.3f} s, "
+          f"compile {e['compile_s']:.1f} s, voxels {e['reachable_voxels']}, "
+          f"{e['candidates_per_reachable_voxel']:.1f} cand/voxel, "
+          f"x{e.get('speedup_vs_mujoco_pycapacity', float('nan')):.0f} vs baseline, "
+          f"peak {(e.get('peak_memory_bytes') or 0) / 2**20:.0f} MiB")
+  return [path]
