@@ -250,6 +250,10 @@ def read_spec(path) -> HandSpecFile:
   defaults = raw.get("defaults", {})
   if not isinstance(defaults, dict):
     raise _err("expected a table", path, fld="defaults")
+  unknown = set(defaults) - FINGER_KEYS
+  if unknown:  # checked here: once merged, a typo in [defaults] would be blamed on the first finger
+    raise _err(f"unknown key(s) {sorted(unknown)}; expected some of {sorted(FINGER_KEYS)}", path,
+               fld="defaults")
   fingers_raw = raw.get("fingers")
   if not isinstance(fingers_raw, dict) or not fingers_raw:
     raise _err("expected at least one [fingers.NAME] table", path, fld="fingers")
