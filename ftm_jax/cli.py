@@ -52,6 +52,9 @@ def cmd_map(args) -> int:
   _check_outputs(files, args.force)
   if args.voxel_size <= 0:
     raise FtmError(f"must be positive, got {args.voxel_size}", field="--voxel-size")
+  for flag, value in (("--candidates", args.candidates), ("--chunk-size", args.chunk_size)):
+    if value is not None and value <= 0:
+      raise FtmError(f"must be positive, got {value}", field=flag)
   print(f"ftm-jax map: hand '{hand.name}' ({hand.source}), fingers {names}, voxel "
         f"{args.voxel_size * 1000:g} mm, method {args.method}, candidates {args.candidates}, "
         f"device {jax.default_backend()}", flush=True)
@@ -141,7 +144,23 @@ def build_parser() -> argparse.ArgumentParser:
   pl.add_argument("--index", type=int, default=None)
   pl.add_argument("--force", action="store_true")
   pl.set_defaults(func=cmd_plot)
+
+  po = sub.add_parser("pose", help="best stored pose of a saved finger map for a fingertip target, "
+                      "refined by IK, with its metrics")
+  po.add_argument("map", help="a saved finger map (.npz)")
+  po.add_argument("xyz", nargs=3, type=float, metavar=("X", "Y", "Z"),
+                  help="fingertip target in the hand frame (m)")
+  po.add_argument("--hand", default=None, help="hand spec TOML or bundled name (default: from the "
+                  "map's metadata, 'hand_source' if that file exists, else the bundled 'hand')")
+  po.add_argument("--iterations", type=int, default=32, help="most DLS refinement steps (32)")
+  po.add_argument("--json", action="store_true", help="print the result as JSON")
+  po.set_defaults(func=cmd_pose)
   return p
+
+
+def cmd_pose(args) -> int:
+  from ftm_jax.maps.pose import run_cli
+  return run_cli(args)
 
 
 def main(argv=None) -> int:

@@ -443,6 +443,10 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
     raise FtmError(f"expected one of {METHODS}, got {method!r}", field="method")
   if voxel_size <= 0:
     raise FtmError(f"must be positive, got {voxel_size}", field="voxel_size")
+  if candidates is not None and candidates <= 0:  # 0 would silently mean the default
+    raise FtmError(f"must be positive, got {candidates}", field="candidates")
+  if chunk_size <= 0:
+    raise FtmError(f"must be positive, got {chunk_size}", field="chunk_size")
   names = resolve_fingers(hand, finger)
   key = jax.random.key(0) if key is None else key
   k_bounds, k_run = jax.random.split(key)

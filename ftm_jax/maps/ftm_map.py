@@ -125,6 +125,12 @@ class FtmMap:
     grid = jnp.asarray(self.reachable, dtype=jnp.result_type(float))
     return trilinear(grid, jnp.asarray(self.origin), self.voxel_size, points, 0.0)
 
+  def best_pose(self, hand, targets, **kwargs):
+    """The stored best pose for fingertip targets (T, 3), refined by IK onto them, with its metrics;
+    see :func:`ftm_jax.maps.pose.best_pose` (keyword arguments are passed on)."""
+    from ftm_jax.maps.pose import best_pose
+    return best_pose(self, hand, targets, **kwargs)
+
   # --- files ---------------------------------------------------------------------------------
 
   def save(self, path, *, overwrite: bool = False) -> Path:
@@ -212,9 +218,9 @@ def load_map(path) -> FtmMap:
     if data[k].shape[:3] != shape:
       raise FtmError(f"array shape {data[k].shape} does not match the grid {shape}", source=path,
                      field=k)
+  # voxel_size stays: build_map records it in the metadata too (a round trip keeps the metadata)
   meta_out = {k: v for k, v in meta.items()
-              if k not in ("schema", "finger", "joint_names", "origin", "voxel_size", "shape",
-                           "r_max")}
+              if k not in ("schema", "finger", "joint_names", "origin", "shape", "r_max")}
   return FtmMap(finger=meta["finger"], joint_names=tuple(meta["joint_names"]),
                 origin=np.asarray(meta["origin"]), voxel_size=float(meta["voxel_size"]),
                 r_max=float(meta["r_max"]), directions=data["directions"],
