@@ -1,0 +1,638 @@
+"""Per-configuration metrics benchmark: FI + DMI radius + JLI from given J, M, q.
+
+The paper's index finger (``presets.paper_finger_spec('index', ...)``: C = 0.01 C4, tendons 0.5-100 N,
+the paper's 9 directions and weights). Inputs are random but fixed by ``--seed``: J (3, 4) ~ 0.05 N(0, 1)
+(the scale of a fingertip Jacobian in metres), M = 1e-5 (A A^T / 4 + I / 2) with A (4, 4) ~ N(0, 1)
+(SPD, the scale of a finger's inertia in kg m^2), q uniform in the inner 98 % of the joint range.
+
+Cases (each timed in a fresh subprocess, which also gives its peak memory):
+
+* ``ftm_jax/vmap``: ``jit(vmap(ftm_jax.metrics.assess))`` on the whole batch;
+* ``ftm_jax/chunked``: the same under ``jax.lax.map(..., batch_size=--chunk)`` (vmapped chunks in a
+  loop), which keeps memory bounded at 1e6 configurations;
+* ``ftm_jax-fi/chunked``: ``force_index`` alone (what the HiGHS baseline computes);
+* ``pycapacity``: per configuration, ``algorithms.hyper_plane_shift_method`` on the force zonotope
+  ``J^{+T} C [f_min, f_max]^8`` then the 9 peak forces from its H-representation, plus
+  ``human.acceleration_polytope`` (hyperplane shifting and its vertex enumeration, as the library does)
+  and its inscribed radius, plus JLI in NumPy;
+* ``pycapacity-hps``: the same but hyperplane shifting alone for the acceleration polytope (no vertex
+  enumeration): the stricter baseline;
+* ``highs``: FI by 9 LPs per configuration (``scipy.optimize.linprog(method='highs')``: max z subject to
+  ``z d = J^{+T} C f``, ``f_min <= f <= f_max``).
+
+Float32 cases run with ``JAX_ENABLE_X64=0``, float64 ones in subprocesses with ``JAX_ENABLE_X64=1``;
+the baselines are NumPy/SciPy float64 and are measured once per run and compared with both.
+
+FLOPs per configuration are counted from the code (:func:`flop_model`); XLA's own ``cost_analysis``
+of the vmapped program is recorded beside it as a cross-check.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+
+import numpy as np
+
+from benchmarks import common
+
+NAME = "metrics"
+MODULE = "benchmarks.bench_metrics"
+
+Q_MIN = np.array([-0.349, -0.262, 0.0, 0.0])
+Q_MAX = np.array([0.349, 1.571, 1.571, 1.571])
+
+FULL = dict(sizes=[1_000, 10_000, 100_000], batch_sizes=[1_000, 10_000, 100_000],
+            vmap_chunked_sizes=[], batch_chunked_sizes=[100_000, 1_000_000],
+            fi_sizes=[100_000], pycapacity_sample=200, highs_sample=100, repeats=5,
+            max_seconds=8.0)
+#: agreement checks evaluate ftm_jax on the baseline's sample padded to a multiple of this
+AGREEMENT_PAD = 256
+
+QUICK = dict(sizes=[256], batch_sizes=[256], vmap_chunked_sizes=[], batch_chunked_sizes=[2000],
+             fi_sizes=[], pycapacity_sample=5, highs_sample=3, repeats=2, max_seconds=2.0)
+
+
+# ------------------------------------------------------------------------------------------ inputs
+
+@functools.lru_cache(maxsize=None)
+def finger_spec():
+  from ftm_jax.metrics import presets
+  return presets.paper_finger_spec("index", Q_MIN, Q_MAX)
+
+
+@functools.lru_cache(maxsize=None)
+def batched_assess():
+  """``jit(vmap(assess))`` for the index finger, one per process (shared by cases and checks)."""
+  import jax
+  from ftm_jax import metrics
+  spec = finger_spec()
+  return jax.jit(jax.vmap(lambda j, mm, qq: metrics.assess(spec, j, mm, qq)))
+
+
+def make_inputs(n: int, seed: int):
+  """(J, M, q) float64 NumPy batches of n configurations, deterministic in ``seed``."""
+  rng = np.random.default_rng(seed)
+  jac = 0.05 * rng.standard_normal((n, 3, 4))
+  a = rng.standard_normal((n, 4, 4))
+  mass = 1e-5 * (a @ np.swapaxes(a, 1, 2) / 4.0 + 0.5 * np.eye(4))
+  q = Q_MIN + (Q_MAX - Q_MIN) * rng.uniform(0.01, 0.99, (n, 4))
+  return jac, mass, q
+
+
+# -------------------------------------------------------------------------------------- FLOP model
+
+def flop_model(m: int = 4, n: int = 8, r: int = 9, itemsize: int = 4) -> dict:
+  """FLOPs and compulsory bytes of ``assess`` for one configuration, counted from the code.
+
+  Counted from ``ftm_jax/metrics/{force,dynamic,joint_limits,composite}.py`` and
+  ``ftm_jax/geometry/{zonotope,linalg}.py`` as they stand (the source hash is in every result file):
+  recount when the kernel changes. Arithmetic FLOPs are add, sub, mul, div and sqrt (1 each).
+  Comparisons, selects, negations, abs and min/max reductions are counted apart as ``other_ops``.
+  Spec-only terms (``C (f_min+f_max)/2``, the generators of P_tau, the sum of weights, ``(q_max -
+  q_min)^2``) are constants folded by XLA and count 0. ``S = C(n, 2)`` generator pairs, ``K = 2 S``
+  facet candidates per zonotope in R^3.
+  """
+  s = math.comb(n, 2)
+  k = 2 * s
+  terms = {
+      "pinv_transpose": (33 * m + 51,
+                         "J J^T 9(2m-1) + det3 14 + (tr/3)^3 5 + eps test 1 + adjugate 27 + 9 div "
+                         "+ adj(JJ^T) J 15m = 33m+51"),
+      "force_zonotope_image": (3 * (2 * m - 1) * (n + 1),
+                               "A c and A G with A (3,m): 3(2m-1)(n+1)"),
+      "force_facets": (27 * s + 7 * n * s + 6 * n,
+                       "per pair: cross 9 + |a|^2 5 + |g_i|^2|g_j|^2 1 + mask 1 + 1/sqrt 2 + "
+                       "scale 3 + a.g_k 5n + (a.g_k)^2 for the vanishing-term test n + sum n-1 "
+                       "+ a.c 5 + both offsets 2 = (27+7n) S; |g_k|^2 5n and rtol^2 |g_k|^2 n once"),
+      "ray_shooting": (7 * k * r,
+                       "per direction and facet (both signs): a.d 5 + two h/(a.d) 2 = 7 K r"),
+      "force_index": (2 * r, "weighted mean: r mul + (r-1) add + 1 div = 2r"),
+      "acceleration_map": (round(m ** 3 / 3 + m ** 2 / 2 + m / 6) + 2 * 3 * m * m,
+                           "unrolled Cholesky m^3/3+m^2/2+m/6 + forward and back substitution "
+                           "with 3 right-hand sides 2*3*m^2"),
+      "acceleration_zonotope_image": (3 * (2 * m - 1) * (n + 1), "3(2m-1)(n+1)"),
+      "acceleration_facets": (27 * s + 7 * n * s + 6 * n, "(27+7n) S + 6n, as force_facets"),
+      "joint_limit_index": (14 * m - 1,
+                            "per joint: 2q-q_max-q_min 3, x const 1, den 6, den+num 1, div 1, "
+                            "sqrt 1 = 13; product m-1: 14m-1"),
+  }
+  flops = sum(v for v, _ in terms.values())
+  other = {
+      "abs_in_support": 2 * n * s,
+      "vanishing_term_masks": 2 * 3 * n * s,
+      "facet_negation": 2 * 3 * s,
+      "ray_compares_selects_minmax": 8 * k * r,
+      "inscribed_radius_min": k,
+      "masks_and_selects_misc": 4 * s + 2 * r + 4 * m,
+  }
+  n_in = 3 * m + m * m + m
+  n_out = r + 3
+  bytes_io = (n_in + n_out) * itemsize + r  # hit flags are 1-byte bools
+  return {
+      "m_joints": m, "n_tendons": n, "r_directions": r, "pairs_S": s, "facets_K": k,
+      "flops_per_config": flops,
+      "flops_terms": {key: {"flops": v, "formula": f} for key, (v, f) in terms.items()},
+      "flops_formula": "(33m+51) + 2*3(2m-1)(n+1) + 2((27+7n)S + 6n) + 14 S r + 2r "
+                       "+ (m^3/3+m^2/2+m/6 + 6m^2) + (14m-1),  S = n(n-1)/2",
+      "other_ops_per_config": sum(other.values()),
+      "other_ops_terms": other,
+      "bytes_per_config": bytes_io,
+      "bytes_formula": f"compulsory I/O: inputs J (3m) + M (m^2) + q (m) = {n_in} floats, outputs "
+                       f"peak forces (r) + FI + R + JLI = {n_out} floats, hit flags r bytes; "
+                       f"({n_in}+{n_out})*{itemsize} + {r}",
+      "arithmetic_intensity_flops_per_byte": flops / bytes_io,
+      "note": "achieved FLOP/s = flops_per_config x configurations/s; intermediates (facets, "
+              "ray ratios) stay on chip in a fused kernel, so bytes_per_config is the floor of "
+              "memory traffic, not what XLA moves",
+  }
+
+
+# ------------------------------------------------------------------------------------------- cases
+
+def _cost_analysis(compiled, n):
+  try:
+    ca = compiled.cost_analysis()
+  except Exception as e:  # not every backend gives one
+    return {"error": repr(e)}
+  if isinstance(ca, (list, tuple)):
+    ca = ca[0] if ca else {}
+  ca = dict(ca or {})
+  out = {}
+  for key in ("flops", "bytes accessed", "transcendentals"):
+    if key in ca:
+      out[key.replace(" ", "_") + "_per_config"] = float(ca[key]) / n
+  out["note"] = ("XLA HloCostAnalysis of the whole-batch program divided by the batch size; it "
+                 "counts every elementwise op (selects, compares, converts) as a flop and every "
+                 "operand read as bytes, so it exceeds the arithmetic count of flop_model")
+  return out
+
+
+def _chunked(batch_fn, chunk: int):
+  """``batch_fn`` (leading batch in, leading batch out) applied chunk by chunk under ``lax.map``;
+  the batch is padded (with copies of its first row) to a multiple of ``chunk``."""
+  import jax
+  import jax.numpy as jnp
+
+  def fn(*args):
+    n = args[0].shape[0]
+    nb = -(-n // chunk)
+    pad = nb * chunk - n
+
+    def prep(x):
+      if pad:
+        x = jnp.concatenate([x, jnp.broadcast_to(x[:1], (pad,) + x.shape[1:])])
+      return x.reshape((nb, chunk) + x.shape[1:])
+    out = jax.lax.map(lambda a: batch_fn(*a), tuple(prep(x) for x in args))
+    return jax.tree.map(lambda x: x.reshape((nb * chunk,) + x.shape[2:])[:n], out)
+  return fn
+
+
+SPOT_CHECKS = 32
+
+
+@functools.lru_cache(maxsize=None)
+def _single(fn: str):
+  """``jit`` of the unbatched ``assess`` (or ``force_index``), one per process."""
+  import jax
+  from ftm_jax import metrics
+  spec = finger_spec()
+  if fn == "assess":
+    return jax.jit(lambda j, mm, qq: metrics.assess(spec, j, mm, qq))
+  return jax.jit(lambda j: metrics.force_index(j, spec.coupling, spec.f_min, spec.f_max,
+                                               spec.directions, spec.weights))
+
+
+def _spot_check(case, args, out) -> dict:
+  """Compare a case's outputs at ``SPOT_CHECKS`` indices spread over the batch (first, last and
+  between) with ``jit(assess)`` (or ``force_index``) called on each configuration alone."""
+  n = args[0].shape[0]
+  idx = np.unique(np.linspace(0, n - 1, min(SPOT_CHECKS, n)).astype(int))
+  single = _single(case["fn"])
+  if case["fn"] == "assess":
+    ref = [single(*(x[k] for x in args)) for k in idx]
+    pairs = {"fi": (np.asarray(out.fi)[idx], np.array([float(r.fi) for r in ref])),
+             "radius": (np.asarray(out.radius)[idx], np.array([float(r.radius) for r in ref])),
+             "jli": (np.asarray(out.jli)[idx], np.array([float(r.jli) for r in ref]))}
+  else:
+    pairs = {"fi": (np.asarray(out)[idx], np.array([float(single(args[0][k])) for k in idx]))}
+  res = {"configs": int(len(idx)), "reference": "jit(assess) on each configuration alone"}
+  for key, (a, b) in pairs.items():
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    res[f"{key}_max_rel_diff"] = float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-30)))
+  return res
+
+
+def _ftm_case(case: dict) -> dict:
+  import jax
+  import jax.numpy as jnp
+  from ftm_jax import metrics
+
+  dtype = case["dtype"]
+  if (dtype == "f64") != bool(jax.config.jax_enable_x64):
+    raise RuntimeError(f"dtype {dtype} needs JAX_ENABLE_X64={'1' if dtype == 'f64' else '0'}")
+  if case["api"] == "batch" and not hasattr(metrics, "assess_batch"):
+    return {"skipped": "ftm_jax.metrics has no assess_batch"}
+  fdt = jnp.float64 if dtype == "f64" else jnp.float32
+  spec = finger_spec()
+  n = case["n"]
+  jac, mass, q = make_inputs(n, case["seed"])
+  args = tuple(jax.device_put(jnp.asarray(x, fdt)) for x in (jac, mass, q))
+  jax.block_until_ready(args)
+  del jac, mass, q
+
+  if case["fn"] == "force_index":  # FI alone: what the HiGHS baseline computes
+    def one(j, mm, qq):
+      del mm, qq
+      return metrics.force_index(j, spec.coupling, spec.f_min, spec.f_max, spec.directions,
+                                 spec.weights)
+    batch_fn = jax.vmap(one)
+  elif case["api"] == "vmap":
+    batch_fn = jax.vmap(lambda j, mm, qq: metrics.assess(spec, j, mm, qq))
+  else:
+    batch_fn = lambda j, mm, qq: metrics.assess_batch(spec, j, mm, qq)
+  fn = jax.jit(_chunked(batch_fn, case["chunk"]) if case.get("chunk") else batch_fn)
+
+  timing = common.time_call(lambda: fn(*args), repeats=case["repeats"],
+                            min_repeats=case["min_repeats"], max_seconds=case["max_seconds"])
+  memory = common.memory_snapshot()
+  out = timing.pop("result")
+  res = common.summarize(timing, n)
+  if case["fn"] == "assess":
+    fi, radius, jli, hit = (np.asarray(x) for x in (out.fi, out.radius, out.jli, out.hit))
+    res["checks"] = {"fi_mean_N": float(fi.mean()), "radius_mean": float(radius.mean()),
+                     "jli_mean": float(jli.mean()), "hit_fraction": float(hit.mean()),
+                     "nonfinite": int((~np.isfinite(fi)).sum() + (~np.isfinite(radius)).sum())}
+  else:
+    fi = np.asarray(out)
+    res["checks"] = {"fi_mean_N": float(fi.mean()), "nonfinite": int((~np.isfinite(fi)).sum())}
+  res["checks"]["spot"] = _spot_check(case, args, out)
+  if not case.get("chunk") and case["fn"] == "assess" and case.get("cost_analysis", True):
+    res["xla_cost_analysis"] = _cost_analysis(fn.lower(*args).compile(), n)
+  res["_memory"] = memory
+  return res
+
+
+def _jli_np(q, q_min, q_max):
+  num = (q_max - q_min) ** 2 * np.abs(2 * q - q_max - q_min)
+  den = 4 * (q_max - q) ** 2 * (q_min - q) ** 2
+  return float(np.prod(np.sqrt(den / (den + num))))
+
+
+def _peak_forces_from_h(h, d, directions):
+  """Ray shooting from the origin in ``{x : H x <= d}`` along each direction (rows)."""
+  hu = h @ directions.T  # (K, r)
+  with np.errstate(divide="ignore", invalid="ignore"):
+    ratio = np.where(hu > 1e-12, d[:, None] / hu, np.inf)
+  return ratio.min(axis=0)
+
+
+def _spec_np():
+  spec = finger_spec()
+  c = np.asarray(spec.coupling, np.float64)
+  nt = c.shape[1]
+  f_min = np.broadcast_to(np.asarray(spec.f_min, np.float64), (nt,)).copy()
+  f_max = np.broadcast_to(np.asarray(spec.f_max, np.float64), (nt,)).copy()
+  return (c, f_min, f_max, np.asarray(spec.directions, np.float64),
+          np.asarray(spec.weights, np.float64), np.asarray(spec.q_min, np.float64),
+          np.asarray(spec.q_max, np.float64))
+
+
+def _pycapacity_case(case: dict) -> dict:
+  from pycapacity import algorithms as pa
+  from pycapacity import human as ph
+
+  c, f_min, f_max, dirs, w, q_min, q_max = _spec_np()
+  n = case["n"]
+  jac, mass, q = make_inputs(n, case["seed"])
+
+  def fi_one(j):
+    h, d = pa.hyper_plane_shift_method(np.linalg.pinv(j).T @ c, f_min, f_max)
+    z = _peak_forces_from_h(np.asarray(h), np.asarray(d).ravel(), dirs)
+    return float(w @ z / w.sum()), z
+
+  def radius_library(j, mm):
+    poly = ph.acceleration_polytope(j, c, mm, f_min, f_max)
+    return max(0.0, float(np.min(poly.d)))
+
+  def radius_hps(j, mm):
+    _, d = pa.hyper_plane_shift_method(j @ np.linalg.inv(mm) @ c, f_min, f_max)
+    return max(0.0, float(np.min(d)))
+
+  radius_fn = radius_library if case["variant"] == "library" else radius_hps
+
+  def run_all():
+    out = np.empty((n, 3))
+    for k in range(n):
+      out[k, 0] = fi_one(jac[k])[0]
+      out[k, 1] = radius_fn(jac[k], mass[k])
+      out[k, 2] = _jli_np(q[k], q_min, q_max)
+    return out
+
+  timing = common.time_call(run_all, repeats=case["repeats"], min_repeats=case["min_repeats"],
+                            max_seconds=case["max_seconds"])
+  memory = common.memory_snapshot()
+  vals = timing.pop("result")
+  res = common.summarize(timing, n)
+  # time of each part alone (one pass each), to say where the time goes
+  parts = {}
+  for label, f in (("force_polytope_and_peaks", lambda k: fi_one(jac[k])),
+                   ("acceleration_polytope_and_radius", lambda k: radius_fn(jac[k], mass[k])),
+                   ("jli", lambda k: _jli_np(q[k], q_min, q_max))):
+    t = time.perf_counter()
+    for k in range(n):
+      f(k)
+    parts[label] = (time.perf_counter() - t) / n
+  res["time_per_item_parts_s"] = parts
+  peaks = np.stack([fi_one(jac[k])[1] for k in range(n)])
+  res["agreement"] = _agreement(jac, mass, q, fi=vals[:, 0], radius=vals[:, 1], jli=vals[:, 2],
+                                peaks=peaks)
+  res["_memory"] = memory
+  return res
+
+
+def _highs_case(case: dict) -> dict:
+  from scipy.optimize import linprog
+
+  c, f_min, f_max, dirs, w, _, _ = _spec_np()
+  n = case["n"]
+  jac, mass, q = make_inputs(n, case["seed"])
+  nt = c.shape[1]
+  cost = np.zeros(1 + nt)
+  cost[0] = -1.0
+  bounds = [(0.0, None)] + [(float(lo), float(hi)) for lo, hi in zip(f_min, f_max)]
+  b_eq = np.zeros(3)
+  status = {"failed_lps": 0}
+
+  def fi_one(j):
+    a = np.linalg.pinv(j).T @ c  # (3, n): P_fft = {a f}
+    z = np.empty(len(dirs))
+    for i, d in enumerate(dirs):
+      a_eq = np.hstack([-d[:, None], a])  # a f - z d = 0
+      r = linprog(cost, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
+      if r.status != 0:
+        status["failed_lps"] += 1
+        z[i] = 0.0
+      else:
+        z[i] = r.x[0]
+    return z
+
+  def run_all():
+    status["failed_lps"] = 0
+    return np.stack([fi_one(jac[k]) for k in range(n)])
+
+  timing = common.time_call(run_all, repeats=case["repeats"], min_repeats=case["min_repeats"],
+                            max_seconds=case["max_seconds"])
+  memory = common.memory_snapshot()
+  peaks = timing.pop("result")
+  res = common.summarize(timing, n)
+  res["lps_per_item"] = len(dirs)
+  res["failed_lps"] = status["failed_lps"]
+  res["agreement"] = _agreement(jac, mass, q, fi=peaks @ w / w.sum(), peaks=peaks)
+  res["_memory"] = memory
+  return res
+
+
+def _agreement(jac, mass, q, **ref) -> dict:
+  """Largest differences between a baseline's values and ftm_jax (float64, same inputs)."""
+  import jax
+  import jax.numpy as jnp
+
+  fdt = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+  n = len(jac)
+  size = -(-n // AGREEMENT_PAD) * AGREEMENT_PAD  # pad to a fixed shape: one compile per process
+  padded = (np.concatenate([x, np.repeat(x[:1], size - n, axis=0)]) for x in (jac, mass, q))
+  out = batched_assess()(*(jnp.asarray(x, fdt) for x in padded))
+  mine = {"fi": out.fi[:n], "radius": out.radius[:n], "jli": out.jli[:n],
+          "peaks": out.peak_forces[:n]}
+  res = {"ftm_jax_dtype": "f64" if fdt == jnp.float64 else "f32"}
+  for key, val in ref.items():
+    a, b = np.asarray(mine[key], np.float64), np.asarray(val, np.float64)
+    res[f"{key}_max_rel_diff"] = float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-300)))
+  return res
+
+
+def run_case(case: dict) -> dict:
+  kind = case["kind"]
+  if kind == "ftm_jax":
+    return _ftm_case(case)
+  if kind == "pycapacity":
+    return _pycapacity_case(case)
+  if kind == "highs":
+    return _highs_case(case)
+  raise ValueError(f"unknown case kind {kind!r}")
+
+
+# ----------------------------------------------------------------------------------- orchestration
+
+def add_arguments(p) -> None:
+  p.add_argument("--sizes", type=int, nargs="*",
+                 help="batch sizes of the jit(vmap(assess)) cases (whole batch at once)")
+  p.add_argument("--batch-sizes", type=int, nargs="*",
+                 help="batch sizes of the jit(assess_batch) cases (trailing-batch layout)")
+  p.add_argument("--vmap-chunked-sizes", type=int, nargs="*",
+                 help="batch sizes of the chunked vmap(assess) cases")
+  p.add_argument("--batch-chunked-sizes", type=int, nargs="*",
+                 help="batch sizes of the chunked assess_batch cases")
+  p.add_argument("--fi-sizes", type=int, nargs="*",
+                 help="batch sizes of the FI-only jit(vmap(force_index)) cases")
+  p.add_argument("--chunk", type=int, default=1000,
+                 help="configurations per chunk in the chunked cases (lax.map over chunks)")
+  p.add_argument("--dtype", choices=("f32", "f64", "both"), default="both")
+  p.add_argument("--pycapacity-sample", type=int, help="configurations timed with pycapacity")
+  p.add_argument("--highs-sample", type=int, help="configurations timed with HiGHS")
+  p.add_argument("--no-baselines", action="store_true", help="skip pycapacity and HiGHS")
+
+
+PLAN_KEYS = ("sizes", "batch_sizes", "vmap_chunked_sizes", "batch_chunked_sizes", "fi_sizes",
+             "pycapacity_sample", "highs_sample", "repeats", "max_seconds")
+
+
+def plan(args) -> dict:
+  base = dict(QUICK if args.quick else FULL)
+  for key in PLAN_KEYS:
+    val = getattr(args, key, None)
+    if val is not None:
+      base[key] = val
+  base["chunk"] = args.chunk
+  base["quick"] = bool(args.quick)
+  base["seed"] = args.seed
+  base["dtypes"] = ["f32", "f64"] if args.dtype == "both" else [args.dtype]
+  return base
+
+
+def _cases(p: dict, dtype: str) -> list[dict]:
+  rep = dict(repeats=p["repeats"], min_repeats=min(3, p["repeats"]), max_seconds=p["max_seconds"],
+             seed=p["seed"], cost_analysis=not p["quick"], dtype=dtype)
+  out = []
+  for key, api, fn, chunk in (("sizes", "vmap", "assess", None),
+                              ("batch_sizes", "batch", "assess", None),
+                              ("vmap_chunked_sizes", "vmap", "assess", p["chunk"]),
+                              ("batch_chunked_sizes", "batch", "assess", p["chunk"]),
+                              ("fi_sizes", "vmap", "force_index", None)):
+    for n in p[key]:
+      c = dict(kind="ftm_jax", api=api, fn=fn, n=n, **rep)
+      if chunk:
+        c["chunk"] = chunk
+      c["label"] = f"{case_name(c)} n={n}"
+      out.append(c)
+  return out
+
+
+def _baseline_cases(p: dict) -> list[dict]:
+  rep = dict(repeats=min(3, p["repeats"]), min_repeats=1, max_seconds=p["max_seconds"],
+             seed=p["seed"] + 1)
+  return [
+      dict(kind="pycapacity", variant="library", n=p["pycapacity_sample"], label="pycapacity",
+           **rep),
+      dict(kind="pycapacity", variant="hps", n=p["pycapacity_sample"], label="pycapacity-hps", **rep),
+      dict(kind="highs", n=p["highs_sample"], label="highs", **rep),
+  ]
+
+
+def case_name(c: dict) -> str:
+  if c["kind"] == "ftm_jax":
+    head = "ftm_jax" if c["fn"] == "assess" else "ftm_jax-fi"
+    return f"{head}/{c['api']}{'-chunked' if c.get('chunk') else ''}"
+  if c["kind"] == "pycapacity":
+    return "pycapacity" if c["variant"] == "library" else "pycapacity-hps"
+  return c["kind"]
+
+
+DESCRIPTIONS = {
+    "ftm_jax/vmap": "jit(vmap(ftm_jax.metrics.assess)) over the whole batch: FI (9 peak forces), "
+                    "DMI radius R(P_acc), JLI",
+    "ftm_jax/batch": "jit(ftm_jax.metrics.assess_batch) over the whole batch (trailing-batch "
+                     "layout): same values as ftm_jax/vmap",
+    "ftm_jax/vmap-chunked": "jit(vmap(assess)) on chunks of --chunk configurations under lax.map",
+    "ftm_jax/batch-chunked": "jit(assess_batch) on chunks of --chunk configurations under lax.map",
+    "ftm_jax-fi/vmap": "jit(vmap(ftm_jax.metrics.force_index)): 9 peak forces + FI only (the work "
+                       "of the HiGHS baseline)",
+    "pycapacity": "pycapacity 2.x per configuration: algorithms.hyper_plane_shift_method on "
+                  "J^{+T} C box + 9 peak forces from its H-rep; human.acceleration_polytope "
+                  "(hyperplane shifting + vertex enumeration) + inscribed radius min(d); JLI in NumPy",
+    "pycapacity-hps": "as pycapacity, but hyperplane shifting alone for the acceleration polytope "
+                      "(no vertex enumeration)",
+    "highs": "FI by 9 LPs per configuration, scipy.optimize.linprog(method='highs'); no DMI, no JLI",
+}
+
+
+def _entry(r: dict, flops: dict | None) -> dict:
+  c = r["case"]
+  e = {"name": case_name(c), "label": c.get("label"), "description": DESCRIPTIONS.get(case_name(c))}
+  e.update({k: c[k] for k in ("n", "api", "variant", "chunk") if k in c})
+  if "error" in r or "skipped" in r:
+    e.update({k: r[k] for k in ("error", "skipped") if k in r})
+    return e
+  for k in ("items", "repeats", "time_s", "first_call_s", "compile_s", "throughput_items_per_s",
+            "throughput_best_items_per_s", "time_per_item_s", "checks", "xla_cost_analysis",
+            "time_per_item_parts_s", "agreement", "lps_per_item", "failed_lps",
+            "rss_before_case_bytes", "memory", "load_average", "wait_for_idle",
+            "worker_wall_s"):
+    if k in r:
+      e[k] = r[k]
+  mem = r.get("memory", {})
+  e["peak_memory_bytes"] = mem.get("device_peak_bytes") or mem.get("host_peak_rss_bytes")
+  e["peak_memory_kind"] = ("device peak_bytes_in_use" if mem.get("device_peak_bytes")
+                           else "host peak RSS of the case's process")
+  e["items_unit"] = "configurations"
+  if flops and c["kind"] == "ftm_jax" and c["fn"] == "assess" and e.get("throughput_items_per_s"):
+    e["achieved_flop_per_s"] = flops["flops_per_config"] * e["throughput_items_per_s"]
+    e["achieved_bytes_per_s"] = flops["bytes_per_config"] * e["throughput_items_per_s"]
+  return e
+
+
+def main(args) -> list:
+  p = plan(args)
+  started, load0 = common.utc_now(), common.load_average()
+  isolate = not (args.quick or args.no_isolate)
+  print(f"[metrics] plan: {p}", flush=True)
+  base_cases = [] if args.no_baselines else _baseline_cases(p)
+  per_dtype, baselines = {}, []
+  if isolate:
+    # float64 (the baselines' own precision): their agreement with ftm_jax is checked in float64
+    baselines = common.run_cases(MODULE, base_cases, x64=True, isolate=True)
+    for dt in p["dtypes"]:
+      per_dtype[dt] = common.run_cases(MODULE, _cases(p, dt), x64=(dt == "f64"), isolate=True)
+  else:  # one process per dtype; the baselines share the float64 one
+    for dt in p["dtypes"]:
+      extra = base_cases if dt == "f64" else []
+      rs = common.run_cases(MODULE, _cases(p, dt) + extra, x64=(dt == "f64"), isolate=False)
+      baselines += [r for r in rs if r["case"]["kind"] != "ftm_jax"]
+      per_dtype[dt] = [r for r in rs if r["case"]["kind"] == "ftm_jax"]
+    if base_cases and "f64" not in p["dtypes"]:
+      baselines = common.run_cases(MODULE, base_cases, x64=True, isolate=False)
+  everything = baselines + [r for rs in per_dtype.values() for r in rs]
+  device = common.device_tag(args, everything)
+  base_entries = [_entry(r, None) for r in baselines]
+  written = []
+  for dt, rs in per_dtype.items():
+    flops = flop_model(itemsize=8 if dt == "f64" else 4)
+    entries = [_entry(r, flops) for r in rs]
+    comps = []
+    for e in entries:
+      if not e.get("throughput_items_per_s"):
+        continue
+      for b in base_entries:
+        if b.get("throughput_items_per_s"):
+          comps.append(common.compare(e, b))
+    headline = {}
+    full = [e for e in entries
+            if e["name"].startswith("ftm_jax/") and e.get("throughput_items_per_s")]
+    if full:
+      best = max(full, key=lambda e: e["throughput_items_per_s"])
+      headline = {"ftm_jax_case": f"{best['name']} n={best.get('n')}",
+                  "ftm_jax_configs_per_s": best["throughput_items_per_s"],
+                  "achieved_flop_per_s": best.get("achieved_flop_per_s")}
+      for b in base_entries:
+        if b.get("throughput_items_per_s"):
+          headline[f"{b['name']}_configs_per_s"] = b["throughput_items_per_s"]
+          c = common.compare(best, b)
+          headline[f"speedup_vs_{b['name']}"] = c["ratio"]
+          headline[f"speedup_vs_{b['name']}_best_times"] = c.get("ratio_best")
+      by_case = {}
+      for e in full:
+        if e["throughput_items_per_s"] > by_case.get(e["name"], {}).get("configs_per_s", 0):
+          by_case[e["name"]] = {"n": e.get("n"), "configs_per_s": e["throughput_items_per_s"]}
+      headline["best_by_case"] = by_case
+      headline["goal"] = "ftm_jax >= 1000x pycapacity on the 2-core CPU"
+      if "speedup_vs_pycapacity" in headline:
+        headline["goal_met"] = headline["speedup_vs_pycapacity"] >= 1000
+    payload = common.header(NAME, args, everything, started, load0)
+    payload.update({
+        "sizes": {k: p[k] for k in ("quick", "chunk", "seed") + PLAN_KEYS},
+        "workload": {
+            "finger": "paper index finger: presets.paper_finger_spec('index', q_min, q_max)",
+            "q_min": Q_MIN, "q_max": Q_MAX,
+            "inputs": "J ~ 0.05 N(0,1) (3,4); M = 1e-5 (A A^T/4 + I/2), A ~ N(0,1) (4,4); "
+                      "q ~ U(inner 98% of limits)",
+            "items": "one configuration = FI (9 peak forces) + DMI radius + JLI from (J, M, q)",
+        },
+        "flop_model": flops,
+        "baselines_dtype": "f64 (NumPy/SciPy)",
+        "cases": entries + base_entries,
+        "comparisons": comps,
+        "comparison_note": "ratio = ftm_jax configurations/s over the baseline's, both measured "
+                           "in this run (each case in its own fresh subprocess)",
+        "headline": headline,
+    })
+    path = common.write_result(NAME, device, dt, payload)
+    written.append(path)
+    _print_summary(dt, entries, base_entries, headline, path)
+  return written
+
+
+def _print_summary(dt, entries, base_entries, headline, path):
+  print(f"[metrics] {dt}: wrote {path}")
+  for e in entries + base_entries:
+    if "error" in e or "skipped" in e:
+      print(f"    {e['name']:<22} n={e.get('n')!s:<8} {'ERROR' if 'error' in e else 'skipped'}")
+      continue
+    mem = e.get("peak_memory_bytes") or 0
+    print(f"    {e['name']:<22} n={e.get('n')!s:<8} median {e['time_s']['median']:.4g} s  "
+          f"{e['throughput_items_per_s']:.4g} configs/s  compile {e['compile_s']:.3g} s  "
+          f"peak {mem / 2**20:.0f} MiB")
+  if headline:
+    print("    headline: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                                      for k, v in headline.items()), flush=True)

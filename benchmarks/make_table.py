@@ -1,0 +1,180 @@
+"""Markdown table of the benchmark results: ``python -m benchmarks.make_table [--readme README.md]``.
+
+Reads every ``benchmarks/results/*.json`` and prints one row per measured case: benchmark, case, batch
+size, device and machine, dtype, median time, throughput, peak memory, the baseline(s) compared
+within the same run and the ratio, and the date. With ``--readme FILE`` the table replaces the text
+between ``<!-- bench-table:start -->`` and ``<!-- bench-table:end -->`` in FILE (the markers stay).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from benchmarks.common import RESULTS_DIR
+
+START = "<!-- bench-table:start -->"
+END = "<!-- bench-table:end -->"
+
+COLUMNS = ("benchmark", "case", "n", "device / machine", "dtype", "median time", "throughput",
+           "peak memory", "baseline: ratio", "date")
+
+
+def _si(x: float | None, unit: str = "") -> str:
+  if x is None:
+    return "-"
+  for factor, prefix in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
+    if abs(x) >= factor:
+      return f"{x / factor:.3g}{prefix} {unit}".rstrip()
+  return f"{x:.3g} {unit}".rstrip()
+
+
+def _ratio(r: float) -> str:
+  return f"{r:,.0f}x" if r >= 100 else f"{r:.3g}x"
+
+
+def _time(s: float | None) -> str:
+  if s is None:
+    return "-"
+  for factor, unit in ((1.0, "s"), (1e-3, "ms"), (1e-6, "us")):
+    if s >= factor:
+      return f"{s / factor:.3g} {unit}"
+  return f"{s / 1e-9:.3g} ns"
+
+
+def _bytes(b: int | None) -> str:
+  if not b:
+    return "-"
+  for factor, unit in ((2**30, "GiB"), (2**20, "MiB"), (2**10, "KiB")):
+    if b >= factor:
+      return f"{b / factor:.3g} {unit}"
+  return f"{b} B"
+
+
+def _machine(doc: dict) -> str:
+  m = doc.get("machine", {})
+  dev = doc.get("device", "?")
+  if m.get("gpu"):
+    return f"{dev}: {m['gpu']}"
+  cores = m.get("cpu_affinity") or m.get("cpu_count")
+  return f"{dev}: {m.get('cpu_model', '?')}, {cores} cores"
+
+
+def _unit(doc: dict, case: dict) -> str:
+  u = case.get("items_unit", "items")
+  return {"configurations": "configs/s",
+          "hand configurations (5 fingers each)": "hand-configs/s"}.get(u, "items/s")
+
+
+def load_results(results_dir: Path) -> list[tuple[Path, dict]]:
+  docs = []
+  for path in sorted(Path(results_dir).glob("*.json")):
+    try:
+      docs.append((path, json.loads(path.read_text())))
+    except (OSError, json.JSONDecodeError) as e:
+      print(f"skipping {path}: {e}", file=sys.stderr)
+  return docs
+
+
+def _n(case: dict) -> str:
+  n = case.get("n") or case.get("items") or (case.get("case") or {}).get("candidates")
+  return f"{n:,}" if isinstance(n, int) else (str(n) if n else "-")
+
+
+def _median(case: dict) -> float | None:
+  for key in ("time_s", "run_s"):
+    t = case.get(key)
+    if isinstance(t, dict) and t.get("median") is not None:
+      return t["median"]
+  return None
+
+
+def _ratios(case: dict, comps: list[dict]) -> str:
+  mine = [c for c in comps if c.get("case") == case.get("name") and c.get("n") == case.get("n")]
+  if mine:
+    return "; ".join(f"{c['baseline']} {_ratio(c['ratio'])}" for c in mine)
+  own = [(k[len("speedup_vs_"):], v) for k, v in case.items()
+         if k.startswith("speedup_vs_") and isinstance(v, (int, float))]
+  return "; ".join(f"{k} {_ratio(v)}" for k, v in own)
+
+
+def rows(docs: list[tuple[Path, dict]]) -> list[list[str]]:
+  out = []
+  seen_baselines = set()
+  for _, doc in docs:
+    comps = doc.get("comparisons", [])
+    date = (doc.get("date") or "")[:10]
+    cases = [c for c in doc.get("cases", []) if isinstance(c, dict)]
+    if isinstance(doc.get("baseline"), dict) and doc["baseline"].get("name"):
+      cases.append(doc["baseline"])
+    for case in cases:
+      name = str(case.get("name", "?"))
+      is_baseline = not name.startswith("ftm_jax")
+      # a baseline measured once per run appears in every dtype's file: show it once per run
+      if is_baseline:
+        key = (doc.get("benchmark"), doc.get("started"), name, doc.get("device"))
+        if key in seen_baselines:
+          continue
+        seen_baselines.add(key)
+      dtype = (doc.get("baselines_dtype", "f64").split()[0] if is_baseline
+               else doc.get("dtype", "-"))
+      if "error" in case:
+        out.append([doc.get("benchmark", "?"), name, _n(case), _machine(doc), dtype, "error", "-",
+                     "-", "-", date])
+        continue
+      ratio = _ratios(case, comps) or ("(baseline)" if is_baseline else "-")
+      out.append([
+          str(doc.get("benchmark", "?")), name, _n(case), _machine(doc), str(dtype),
+          _time(_median(case)), _si(case.get("throughput_items_per_s"), _unit(doc, case)),
+          _bytes(case.get("peak_memory_bytes")), ratio, date,
+      ])
+  return out
+
+
+def markdown(table_rows: list[list[str]]) -> str:
+  lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "|".join(" --- " for _ in COLUMNS) + "|"]
+  lines += ["| " + " | ".join(r) + " |" for r in table_rows]
+  return "\n".join(lines)
+
+
+def table(results_dir: Path | None = None) -> str:
+  docs = load_results(Path(results_dir or RESULTS_DIR))
+  if not docs:
+    return "_No benchmark results yet: run `python -m benchmarks all`._"
+  text = markdown(rows(docs))
+  notes = ["", "Ratios compare throughputs measured in the same run. Peak memory: host peak RSS of "
+           "the case's own process (CPU) or JAX peak_bytes_in_use (GPU). "
+           "Regenerate: `python -m benchmarks.make_table --readme README.md`."]
+  return text + "\n" + "\n".join(notes)
+
+
+def replace_between_markers(text: str, new: str) -> str:
+  i, j = text.find(START), text.find(END)
+  if i < 0 or j < 0 or j < i:
+    raise ValueError(f"markers {START} ... {END} not found (in that order)")
+  return text[:i + len(START)] + "\n" + new.strip("\n") + "\n" + text[j:]
+
+
+def main(argv: list[str] | None = None) -> int:
+  p = argparse.ArgumentParser(prog="python -m benchmarks.make_table", description=__doc__)
+  p.add_argument("--results", default=None, help="results folder (default benchmarks/results)")
+  p.add_argument("--readme", default=None,
+                 help="replace the text between the bench-table markers of this file")
+  args = p.parse_args(argv)
+  text = table(Path(args.results) if args.results else None)
+  print(text)
+  if args.readme:
+    path = Path(args.readme)
+    try:
+      path.write_text(replace_between_markers(path.read_text(), text))
+    except ValueError as e:
+      print(f"{path}: {e}", file=sys.stderr)
+      return 1
+    print(f"updated {path}", file=sys.stderr)
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
