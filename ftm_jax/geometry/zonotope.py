@@ -25,10 +25,13 @@ References:
 
 from __future__ import annotations
 
+import itertools
+import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ftm_jax.geometry import linalg
 
@@ -97,6 +100,32 @@ def _rtol(dtype) -> float:
   return 1000.0 * float(jnp.finfo(dtype).eps)
 
 
+def _spread(dots, gsq, own) -> jnp.ndarray:
+  """``sum_k |a_s . g_k|`` over axis 1 of ``dots`` (S, n, *batch), with the terms that vanish
+  identically set to exactly 0.
+
+  ``a_s . g_k`` is 0 by construction for the generators that span ``a_s`` (``own``, a static (S, n)
+  mask) and, up to rounding, for generators parallel to them (C4's identical columns 4 and 8). ``|.|``
+  has no derivative at 0, and under jit XLA may evaluate such a rounding-level value with different
+  signs in the forward and the backward fusions, which breaks the cancellation in the chain rule
+  (O(1) errors in ``jit(grad(...))``, correct values). Their true derivative is 0, so they are zeroed:
+  the own ones by the mask, the others where ``|a_s . g_k| <= 100 eps |g_k|`` (an offset error of at
+  most that, far below float32's 1e-4 agreement with LPs; 1000 eps would not be).
+  """
+  nb = dots.ndim - 2
+  own = linalg.pad_batch(jnp.asarray(own), 2, nb)
+  tiny = own | (dots * dots <= (100.0 * jnp.finfo(dots.dtype).eps) ** 2 * gsq[None])
+  return linalg.sum_leading(jnp.moveaxis(jnp.abs(jnp.where(tiny, 0.0, dots)), 1, 0))
+
+
+def _own(n: int, k: int) -> np.ndarray:
+  """(C(n, k), n) bool: row s marks the generators of the s-th k-subset (lexicographic)."""
+  own = np.zeros((math.comb(n, k), n), dtype=bool)
+  for s, sub in enumerate(itertools.combinations(range(n), k)):
+    own[s, list(sub)] = True
+  return own
+
+
 def _facets_3d(z: Zonotope) -> HalfSpaces:
   """Facets in R^3 from pairs i < j of generators, ``a_ij = g_i x g_j``, built from static slices only
   (no gathers, no tiny matmuls), for any trailing batch."""
@@ -119,7 +148,7 @@ def _facets_3d(z: Zonotope) -> HalfSpaces:
   unit = unit.at[0].set(jnp.where(valid, unit[0], 1.0))  # arbitrary unit normal where masked
   dots = (unit[0][:, None] * g[0][None] + unit[1][:, None] * g[1][None]
           + unit[2][:, None] * g[2][None])  # (S, n, *batch)
-  spread = linalg.sum_leading(jnp.moveaxis(jnp.abs(dots), 1, 0))
+  spread = _spread(dots, gsq, _own(n, 2))
   centre = unit[0] * c[0] + unit[1] * c[1] + unit[2] * c[2]
   normals = jnp.swapaxes(unit, 0, 1)  # (S, 3, *batch)
   return HalfSpaces(
@@ -159,7 +188,7 @@ def facets(z: Zonotope) -> HalfSpaces:
   valid = sq > (_rtol(g.dtype) ** 2) * gn
   safe_sq = jnp.where(valid, sq, 1.0)
   unit = jnp.where(valid[:, None], raw, jnp.eye(d, dtype=g.dtype)[0]) / jnp.sqrt(safe_sq)[:, None]
-  spread = jnp.sum(jnp.abs(unit @ g), axis=-1)
+  spread = _spread((unit @ g)[:, :, None], jnp.sum(g * g, axis=0)[:, None], _own(n, d - 1))[:, 0]
   centre = unit @ z.center
   return HalfSpaces(
       normals=jnp.concatenate([unit, -unit], axis=0),

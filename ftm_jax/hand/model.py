@@ -225,7 +225,8 @@ def _build_finger(m, entry: FingerEntry, path) -> Finger:
   if entry.actuation == "torque" and entry.torque_from == "actuators":
     f_min, f_max = _actuator_torque_limits(m, jids, path, name)
   spec = FingerSpec(entry.coupling, f_min, f_max, entry.fmv, entry.directions, entry.weights,
-                    q_min, q_max, actuation=entry.actuation, name=name, source=path)
+                    q_min, q_max, actuation=entry.actuation, name=name, source=path,
+                    constraints=getattr(entry, "constraints", None))
   return Finger(name=name, joint_names=entry.joints, spec=spec,
                 qpos_adr=np.array([m.jnt_qposadr[j] for j in jids]),
                 dof_adr=np.array([m.jnt_dofadr[j] for j in jids]),

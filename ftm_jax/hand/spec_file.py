@@ -27,6 +27,8 @@ Format (``schema = 1``)::
     directions = "paper"                        # eq. 27 rotated to the FMV, or
                                                 # { rings = 4, azimuths = 8 }, or a list of rows
     weights = [2, 1, 1, 1, 1, 1, 1, 1, 1]       # default: eq. 28 for "paper", solid angles for rings
+    constraints = { A = [[1, 0, 0, 0, 1, 0, 0, 0]], b = [100.0] }  # optional shared actuators:
+                                                # rows of A f <= b (N), one column per tendon
     q_min = [...]                               # optional: default the MJCF joint ranges
     q_max = [...]
     actuation = "tendon"                        # or "torque": then no coupling, and
@@ -52,7 +54,7 @@ from ftm_jax.metrics.directions import PAPER_WEIGHTS, hemisphere_directions
 SCHEMA = 1
 FINGER_KEYS = {
     "joints", "tip", "coupling", "moment_arm", "f_min", "f_max", "fmv", "directions", "weights",
-    "q_min", "q_max", "actuation", "torque_min", "torque_max", "torque_from",
+    "q_min", "q_max", "actuation", "torque_min", "torque_max", "torque_from", "constraints",
 }
 TOP_KEYS = {"schema", "name", "mjcf", "frame", "defaults", "fingers", "description"}
 
@@ -75,6 +77,7 @@ class FingerEntry:
   q_max: np.ndarray | None
   actuation: str
   torque_from: str | None
+  constraints: tuple | None = None  # (A (k, n), b (k,)): rows A f <= b, or None
 
 
 @dataclass(frozen=True)
@@ -131,6 +134,22 @@ def _directions(value, fmv, path, finger):
     d, w = hemisphere_directions(fmv, int(value["rings"]), int(value.get("azimuths", 4)))
     return d, w
   return _array(value, path, finger, "directions", ndim=2), None
+
+
+def _constraints(value, n, path, finger):
+  """``constraints = { A = [[...], ...], b = [...] }``: shared-actuator rows ``A f <= b``."""
+  if not isinstance(value, dict) or set(value) != {"A", "b"}:
+    raise _err("expected a table { A = [[...], ...], b = [...] } (rows of A f <= b, one column of A "
+               "per tendon)", path, finger, "constraints")
+  a = _array(value["A"], path, finger, "constraints", ndim=2)
+  b = _array(value["b"], path, finger, "constraints", ndim=1)
+  if a.shape[1] != n:
+    raise _err(f"A has {a.shape[1]} columns but the finger has {n} tendons (one column per tendon)",
+               path, finger, "constraints")
+  if a.shape[0] != b.shape[0]:
+    raise _err(f"A has {a.shape[0]} rows but b has {b.shape[0]} values", path, finger,
+               "constraints")
+  return a, b
 
 
 def _finger(name, table, defaults, path) -> FingerEntry:
@@ -206,10 +225,13 @@ def _finger(name, table, defaults, path) -> FingerEntry:
     raise _err("is required when directions are given as rows", path, name, "weights")
   q_min = _array(merged["q_min"], path, name, "q_min", shape=(m,)) if "q_min" in merged else None
   q_max = _array(merged["q_max"], path, name, "q_max", shape=(m,)) if "q_max" in merged else None
+  constraints = (_constraints(merged["constraints"], coupling.shape[1], path, name)
+                 if "constraints" in merged else None)
   return FingerEntry(
       name=name, joints=tuple(joints), tip_site=tip.get("site"), tip_body=tip.get("body"),
       tip_offset=offset, coupling=coupling, f_min=f_min, f_max=f_max, fmv=fmv, directions=d,
-      weights=w, q_min=q_min, q_max=q_max, actuation=actuation, torque_from=torque_from)
+      weights=w, q_min=q_min, q_max=q_max, actuation=actuation, torque_from=torque_from,
+      constraints=constraints)
 
 
 def read_spec(path) -> HandSpecFile:

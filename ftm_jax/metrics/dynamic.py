@@ -35,7 +35,7 @@ def acceleration_radius_batched(jac, mass, coupling, f_min, f_max, *, bias=None)
   return zt.inscribed_radius(zt.facets(p_acc))
 
 
-def acceleration_radius(jac, mass, coupling, f_min, f_max, *, bias=None):
+def acceleration_radius(jac, mass, coupling, f_min, f_max, *, bias=None, constraints=None):
   """``R(P_acc)``: radius of the largest origin-centred ball in ``P_acc = J M^{-1} P_tau`` (eqs. 19-20).
 
   Not normalised: divide by ``R_max`` for the DMI. Units m/s^2.
@@ -50,6 +50,10 @@ def acceleration_radius(jac, mass, coupling, f_min, f_max, *, bias=None):
     f_min: scalar or (n,) minimal tendon forces (N).
     f_max: scalar or (n,) maximal tendon forces (N).
     bias: optional (m,) joint-torque bias (gravity), shifting ``P_tau`` by ``-bias``.
+    constraints: optional ``(A, b)``, shared-actuator rows ``A f <= b``: the tendon forces then lie
+      in a general polytope and R comes from ray-shooting LPs,
+      :func:`ftm_jax.metrics.general.acceleration_radius_general` (``R <= R_lp <= R / cos(theta)``;
+      0 where its LPs did not converge; that function also returns the flags).
 
   Returns:
     Scalar radius.
@@ -57,6 +61,12 @@ def acceleration_radius(jac, mass, coupling, f_min, f_max, *, bias=None):
   References:
     Li et al. 2024, eqs. 19-20.
   """
+  if constraints is not None:
+    from ftm_jax.metrics import general  # imported here: general imports this module
+    n = jnp.shape(coupling)[1]
+    return general.acceleration_radius_general(
+        jac, mass, coupling, general.tendon_polytope(n, f_min, f_max, constraints),
+        bias=bias).radius
   jac, mass, coupling = _as_float(jac), _as_float(mass), _as_float(coupling)
   chex.assert_rank([jac, mass, coupling], 2)
   chex.assert_axis_dimension(jac, 0, 3)

@@ -122,15 +122,25 @@ def peak_forces_batched(jac, coupling, f_min, f_max, directions, *, model="proje
     h = torque_facets(coupling, f_min, f_max)
     if bias is not None:
       h = zt.shift(h, -bias)
-    rays = zt.ray_lengths(h, linalg.matmul(directions, jac))  # J^T d_i for every i
-    hit = rays.hit
+    u = linalg.matmul(directions, jac)  # (r, m, *batch): J^T d_i for every i
+    rays = zt.ray_lengths(h, u)
+    # Along a singular direction of J, J^T d = 0 and P does not bound the ray; rounding leaves a
+    # tiny J^T d instead, which would give an astronomically large, finite force. Treat J^T d as 0
+    # to working precision, per direction, with the projection model's criterion:
+    # |J^T d|^2 <= 10 eps tr(J J^T)/3 |d|^2.
+    eps = jnp.finfo(u.dtype).eps
+    u2 = linalg.sum_leading(jnp.moveaxis(u * u, 1, 0))  # (r, *batch)
+    d2 = directions[:, 0] ** 2 + directions[:, 1] ** 2 + directions[:, 2] ** 2
+    d2 = linalg.pad_batch(d2, 1, u2.ndim - 1)
+    tr = linalg.sum_leading(linalg.sum_leading(jac * jac))  # (*batch)
+    hit = rays.hit & (u2 > 10.0 * eps * (tr[None] / 3.0) * d2)
   else:
     raise ValueError(f"model must be one of {MODELS}, got {model!r}")
   return jnp.where(hit, rays.length, 0.0), hit
 
 
 def peak_forces(jac, coupling, f_min, f_max, directions, *, model: str = "projection", bias=None,
-                with_hit: bool = False):
+                with_hit: bool = False, constraints=None):
   """Peak fingertip force along each direction (the ``max(z)`` of eq. 17).
 
   ``z_i = max{z >= 0 : z d_i in P}`` with ``P = J^{+T} (C [f_min, f_max]^n - bias)`` (eq. 14,
@@ -139,7 +149,8 @@ def peak_forces(jac, coupling, f_min, f_max, directions, *, model: str = "projec
 
   Defined values: where J is singular to working precision (projection model: ``J^+`` is undefined),
   where the ray misses P (origin outside P, e.g. under a large bias), or where P does not bound the ray
-  (equilibrium model along a direction with ``J^T d = 0``), the force is 0 and ``hit`` is False.
+  (equilibrium model along a direction with ``J^T d = 0`` to working precision,
+  ``|J^T d|^2 <= 10 eps tr(J J^T)/3``), the force is 0 and ``hit`` is False.
 
   Args:
     jac: (3, m) translational fingertip Jacobian.
@@ -150,6 +161,10 @@ def peak_forces(jac, coupling, f_min, f_max, directions, *, model: str = "projec
     model: ``"projection"`` (eq. 14, default) or ``"equilibrium"``.
     bias: optional (m,) joint-torque bias (gravity ``G(q)``), shifting ``P_tau`` by ``-bias``.
     with_hit: also return the (r,) bool ``hit`` flags.
+    constraints: optional ``(A, b)``, shared-actuator rows ``A f <= b`` (A (k, n)): the tendon forces
+      then lie in a general polytope and the peak forces come from the fixed-iteration LP path,
+      :func:`ftm_jax.metrics.general.peak_forces_general` (a ray LP that did not converge gives 0
+      with ``hit`` False; that function also returns the convergence flags and residuals).
 
   Returns:
     (r,) peak forces in newtons, or ``(forces, hit)`` if ``with_hit``.
@@ -157,6 +172,13 @@ def peak_forces(jac, coupling, f_min, f_max, directions, *, model: str = "projec
   References:
     Li et al. 2024, eqs. 14 and 17.
   """
+  if constraints is not None:
+    from ftm_jax.metrics import general  # imported here: general imports this module
+    n = jnp.shape(coupling)[1]
+    res = general.peak_forces_general(jac, coupling,
+                                      general.tendon_polytope(n, f_min, f_max, constraints),
+                                      directions, model=model, bias=bias)
+    return (res.forces, res.hit) if with_hit else res.forces
   jac, coupling, directions = _as_float(jac), _as_float(coupling), _as_float(directions)
   _check(jac, coupling, directions)
   if bias is not None:
@@ -174,8 +196,9 @@ def weighted_mean(values, weights):
 
 
 def force_index(jac, coupling, f_min, f_max, directions, weights, *, model: str = "projection",
-                bias=None):
-  """Force Index ``J_f(q) = (1/||w||_1) sum_i w_i max(z_i)`` (eq. 17), in newtons.
+                bias=None, method: str = "directions", constraints=None):
+  """Force Index ``J_f(q) = (1/||w||_1) sum_i w_i max(z_i)`` (eq. 17), in newtons; with
+  ``method="surface"``, the mean peak force that eq. 17 approximates (eq. 16).
 
   Args:
     jac: (3, m) translational fingertip Jacobian.
@@ -186,15 +209,29 @@ def force_index(jac, coupling, f_min, f_max, directions, weights, *, model: str 
     weights: (r,) non-negative weights, not all zero.
     model: ``"projection"`` (eq. 14) or ``"equilibrium"``; see :func:`peak_forces`.
     bias: optional (m,) joint-torque bias.
+    method: ``"directions"`` (eq. 17, default) or ``"surface"``: eq. 16, the area-weighted mean of
+      ``||x||`` over ``∂P ∩ {d0 . x >= 0}`` with ``d0 = directions[0]`` (the weights are not used;
+      projection model; see :func:`ftm_jax.metrics.surface.mean_peak_force_surface`).
+    constraints: optional ``(A, b)`` shared-actuator rows ``A f <= b``: the LP path (see
+      :func:`peak_forces`; ``method="directions"`` only).
 
   Returns:
     Scalar FI; directions with no hit contribute 0 (see :func:`peak_forces`).
 
   References:
-    Li et al. 2024, eq. 17.
+    Li et al. 2024, eqs. 16-17.
   """
   weights = _as_float(weights)
   chex.assert_rank(weights, 1)
   chex.assert_equal(weights.shape[0], jnp.shape(directions)[0])
-  z = peak_forces(jac, coupling, f_min, f_max, directions, model=model, bias=bias)
+  if method == "surface" and constraints is not None:
+    raise ValueError("method='surface' needs box tendon limits (no constraints)")
+  if method == "surface":
+    from ftm_jax.metrics import surface  # imported here: surface imports this module
+    return surface.mean_peak_force_surface(jac, coupling, f_min, f_max, _as_float(directions)[0],
+                                           model=model, bias=bias).mean
+  if method != "directions":
+    raise ValueError(f"method must be 'directions' (eq. 17) or 'surface' (eq. 16), got {method!r}")
+  z = peak_forces(jac, coupling, f_min, f_max, directions, model=model, bias=bias,
+                  constraints=constraints)
   return weighted_mean(z, weights)

@@ -65,6 +65,48 @@ def _origin_margin(c, f_min, f_max) -> float:
   return float(best)
 
 
+def _constraints(value, c, fmin, fmax, source, finger):
+  """Validate ``constraints = (A, b)`` (rows of ``A f <= b``, A (k, n)) against the finger's limits.
+
+  The set ``F = {f : A f <= b, f_min <= f <= f_max}`` must hold a tendon force, and zero joint
+  torque must stay strictly inside ``C F``; both are decided in float64 by the LP of
+  :func:`ftm_jax.metrics.general.check_constraints`.
+  """
+  n = c.shape[1]
+  if not isinstance(value, (tuple, list)) or len(value) != 2:
+    _fail(f"expected a pair (A, b) of a (k, {n}) matrix and k values (rows of A f <= b), got "
+          f"{value!r}", "constraints", source, finger)
+  try:
+    a = np.asarray(value[0], dtype=np.float64)
+    b = np.asarray(value[1], dtype=np.float64)
+  except (TypeError, ValueError):
+    _fail(f"expected numbers, got {value!r}", "constraints", source, finger)
+  if a.ndim == 1:
+    a = a[None]
+  b = b.reshape(-1) if b.ndim == 0 else b
+  if a.ndim != 2 or a.shape[1] != n or a.shape[0] < 1:
+    _fail(f"A must be a (k, {n}) matrix, one column per tendon, got shape {a.shape}", "constraints",
+          source, finger)
+  if b.shape != (a.shape[0],):
+    _fail(f"b must hold {a.shape[0]} values (one per row of A), got shape {b.shape}", "constraints",
+          source, finger)
+  if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+    _fail("expected finite numbers", "constraints", source, finger)
+  from ftm_jax.metrics import general  # imported here: only specs with constraints need the LP
+  chk = general.check_constraints(c, fmin, fmax, a, b)
+  if chk.status == "empty":
+    _fail("no tendon force satisfies A f <= b within [f_min, f_max]: the constraint set is empty",
+          "constraints", source, finger)
+  if chk.status == "no_hold":
+    _fail("zero joint torque is not strictly inside C F under these constraints (the finger "
+          "cannot hold itself and resist every small torque; smallest torque-axis reach "
+          f"{chk.margin:.3g} N m)", "constraints", source, finger)
+  if chk.status != "ok":
+    _fail("could not be checked: the feasibility LPs did not converge", "constraints", source,
+          finger)
+  return a, b
+
+
 @jax.tree_util.register_pytree_node_class
 class FingerSpec:
   """A finger's coupling, force limits, FMV, directions, weights and joint limits.
@@ -78,7 +120,11 @@ class FingerSpec:
   weights >= 0 and not all 0; ``q_min < q_max``; C's columns positively span R^m (tendons) and the origin lies
   strictly inside ``P_tau`` (the finger can hold any small torque). ``actuation="torque"`` describes a
   torque-driven finger (paper Sec. VI): C is the identity and the limits are joint torques (N m), which
-  may be negative.
+  may be negative. ``constraints=(A, b)`` adds shared-actuator rows ``A f <= b`` (one motor driving
+  an antagonistic pair, a force budget): the tendon forces then lie in the polytope
+  ``F = {f : A f <= b, f_min <= f <= f_max}``, which must hold a tendon force and keep zero joint
+  torque strictly inside ``C F`` (checked by LP in float64), and the metrics use the LP path
+  (:mod:`ftm_jax.metrics.general`).
 
   Args:
     coupling: (m, n) coupling matrix, moment arms in metres (flexors > 0, extensors < 0).
@@ -92,10 +138,12 @@ class FingerSpec:
     actuation: ``"tendon"`` or ``"torque"``.
     name: finger name used in error messages.
     source: file the values came from, used in error messages.
+    constraints: optional ``(A, b)``, A (k, n) and b (k,): extra rows ``A f <= b`` on the tendon
+      forces (N); None for box limits only.
   """
 
   def __init__(self, coupling, f_min, f_max, fmv, directions, weights, q_min, q_max, *,
-               actuation: str = "tendon", name: str | None = None, source=None):
+               actuation: str = "tendon", name: str | None = None, source=None, constraints=None):
     if actuation not in ACTUATIONS:
       _fail(f"must be one of {ACTUATIONS}, got {actuation!r}", "actuation", source, name)
     arrays = {}
@@ -172,12 +220,15 @@ class FingerSpec:
     if _origin_margin(c, fmin, fmax) <= 0:
       _fail("zero joint torque is not inside the torque polytope C [f_min, f_max]^n: the finger "
             "cannot hold itself", "f_min", source, name)
-    self._set({k: np.asarray(v) for k, v in arrays.items()}, actuation)
+    if constraints is not None:
+      constraints = _constraints(constraints, c, fmin, fmax, source, name)
+    self._set({k: np.asarray(v) for k, v in arrays.items()}, actuation, constraints)
 
-  def _set(self, arrays, actuation):
+  def _set(self, arrays, actuation, constraints=None):
     for k in _FIELDS:
       object.__setattr__(self, k, arrays[k])
     object.__setattr__(self, "actuation", actuation)
+    object.__setattr__(self, "constraints", constraints)
 
   def __setattr__(self, key, value):
     raise AttributeError("FingerSpec is immutable; use .replace(...)")
@@ -195,19 +246,22 @@ class FingerSpec:
     vals = {k: getattr(self, k) for k in _FIELDS}
     vals.update({k: v for k, v in changes.items() if k in _FIELDS})
     actuation = changes.get("actuation", self.actuation)
+    constraints = changes.get("constraints", self.constraints)
     if validate:
-      return FingerSpec(**vals, actuation=actuation)
+      return FingerSpec(**vals, actuation=actuation, constraints=constraints)
     out = object.__new__(FingerSpec)
-    out._set(vals, actuation)
+    out._set(vals, actuation, constraints)
     return out
 
   def tree_flatten(self):
-    return tuple(getattr(self, k) for k in _FIELDS), self.actuation
+    # constraints: None (no leaves) or the pair (A, b)
+    return tuple(getattr(self, k) for k in _FIELDS) + (self.constraints,), self.actuation
 
   @classmethod
   def tree_unflatten(cls, actuation, children):
     out = object.__new__(cls)
-    out._set(dict(zip(_FIELDS, children)), actuation)
+    extra = children[len(_FIELDS)] if len(children) > len(_FIELDS) else None
+    out._set(dict(zip(_FIELDS, children)), actuation, extra)
     return out
 
   def __repr__(self):
