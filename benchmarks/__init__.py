@@ -5,7 +5,18 @@ Sub-benchmarks (one module each, see :data:`SUBBENCHMARKS`):
 * ``metrics``: FI + DMI radius + JLI per configuration from given J, M, q, against pycapacity and
   SciPy's HiGHS (``benchmarks/bench_metrics.py``);
 * ``kinematics``: whole-hand tips, Jacobians and mass matrices of the bundled Shadow Hand from MJX,
-  against MuJoCo's C API in a Python loop (``benchmarks/bench_kinematics.py``).
+  against MuJoCo's C API in a Python loop (``benchmarks/bench_kinematics.py``);
+* ``map``: end-to-end FtM maps, per finger and whole hand, both candidate methods, against MuJoCo C +
+  pycapacity on a timed sample (``benchmarks/bench_map.py``);
+* ``scaling``: time and memory against the number of candidates, with a plot
+  (``benchmarks/bench_scaling.py``);
+* ``pose``: ``FtmMap.best_pose`` latency for 1 and 1,000 targets (``benchmarks/bench_pose.py``);
+* ``surface``: eq. 17 against the exact eq. 16 over the index workspace, as the direction set grows
+  (``benchmarks/bench_surface.py``);
+* ``grasp``: gradient grasp search against the particle swarm on the paper's sphere example
+  (``benchmarks/bench_grasp.py``);
+* ``design``: nullspace refinement gain, design gradients against finite differences, moment-arm
+  optimisation (``benchmarks/bench_design.py``).
 
 Each writes ``benchmarks/results/<name>-<device>-<dtype>.json``; ``python -m benchmarks.make_table``
 turns those files into a Markdown table. Shared machinery lives in :mod:`benchmarks.common`.
@@ -18,4 +29,8 @@ SUBBENCHMARKS = {
     "kinematics": "benchmarks.bench_kinematics",
     "map": "benchmarks.bench_map",
     "scaling": "benchmarks.bench_scaling",
+    "pose": "benchmarks.bench_pose",
+    "surface": "benchmarks.bench_surface",
+    "grasp": "benchmarks.bench_grasp",
+    "design": "benchmarks.bench_design",
 }

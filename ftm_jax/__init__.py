@@ -35,6 +35,7 @@ _LAZY = {
     "FtmMap": "ftm_jax.maps.ftm_map", "load_map": "ftm_jax.maps.ftm_map",
     "load_maps": "ftm_jax.maps.ftm_map", "save_maps": "ftm_jax.maps.ftm_map",
     "build_map": "ftm_jax.maps.build", "Grid": "ftm_jax.maps.build",
+    "best_pose": "ftm_jax.maps.pose",
     "optimize_grasp": "ftm_jax.grasp", "optimize_design": "ftm_jax.design",
 }
 

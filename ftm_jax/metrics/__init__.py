@@ -12,10 +12,13 @@ from ftm_jax.metrics.dynamic import (acceleration_map, acceleration_radius,
 from ftm_jax.metrics.force import peak_forces, force_index, pinv_transpose, torque_facets
 from ftm_jax.metrics.joint_limits import joint_limit_index, joint_penalty
 from ftm_jax.metrics.spec import FingerSpec
+from ftm_jax.metrics.surface import mean_peak_force_surface, surface_integrals
 
 __all__ = [
     "Assessment", "FingerSpec", "PAPER_DIRECTIONS", "PAPER_WEIGHTS", "acceleration_map",
     "acceleration_radius", "assess", "assess_batch", "dynamic_manipulability_index", "fingertip_manipulability",
-    "force_index", "hemisphere_directions", "joint_limit_index", "joint_penalty", "peak_forces",
-    "pinv_transpose", "presets", "rotate_directions", "rotation_between", "torque_facets",
+    "force_index", "hemisphere_directions", "joint_limit_index", "joint_penalty",
+    "mean_peak_force_surface", "peak_forces",
+    "pinv_transpose", "presets", "rotate_directions", "rotation_between", "surface_integrals",
+    "torque_facets",
 ]
