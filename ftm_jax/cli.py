@@ -62,7 +62,7 @@ def cmd_map(args) -> int:
   t0 = time.perf_counter()
   maps = build_map(hand, names, voxel_size=args.voxel_size, candidates=args.candidates,
                    method=args.method, key=jax.random.key(args.seed), chunk_size=args.chunk_size,
-                   model=args.model, gravity=args.gravity, progress=bar)
+                   model=args.model, gravity=args.gravity, progress=bar, refine=args.refine)
   wall = time.perf_counter() - t0
   out.mkdir(parents=True, exist_ok=True)
   rows = []
@@ -114,10 +114,21 @@ def cmd_plot(args) -> int:
   return 0
 
 
+def cmd_grasp(args) -> int:
+  from ftm_jax.grasp.command import run
+  return run(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
   p = argparse.ArgumentParser(prog="ftm-jax", description="Fingertip Manipulability maps of "
                               "tendon-driven hands (Li et al., RA-L 2024).")
   sub = p.add_subparsers(dest="command", required=True)
+
+  from ftm_jax.grasp.command import add_arguments as grasp_arguments
+  gr = sub.add_parser("grasp", help="object pose and finger assignment maximising the product of "
+                      "FtM (paper Sec. V, eqs. 32-33) by gradient search")
+  grasp_arguments(gr)
+  gr.set_defaults(func=cmd_grasp)
 
   m = sub.add_parser("map", help="build FtM maps of a hand's fingers")
   m.add_argument("--hand", default="shadow", help="bundled hand name or hand spec TOML "
@@ -131,6 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
   m.add_argument("--gravity", action="store_true", help="include gravity torques")
   m.add_argument("--seed", type=int, default=0)
   m.add_argument("--chunk-size", type=int, default=1 << 14)
+  m.add_argument("--refine", type=int, default=0, metavar="K",
+                 help="nullspace refinement of every voxel's best candidate: K gradient steps "
+                 "(default 0: off)")
   m.add_argument("--out", default="out/map", help="output directory (default out/map)")
   m.add_argument("--no-plot", action="store_true")
   m.add_argument("--force", action="store_true", help="overwrite existing outputs")
