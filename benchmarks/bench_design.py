@@ -3,13 +3,15 @@
 The bundled Shadow Hand (``ftm_jax.hand.model.load_hand('shadow')``), the paper's specification
 (C4/C5 with 10 mm moment arms, tendons 0.5-100 N). Cases (each in a fresh subprocess):
 
-* ``refine`` (f32): whole-hand maps at N, 4N, 16N, ... quasi-random candidates (same key, so every
-  candidate set contains the smaller ones, same grids); the N map refined by
-  :func:`ftm_jax.design.refine_maps` (forward-mode derivatives; also central differences in the full
-  run). Per finger: the mean and median relative FtM gain of refinement over the random candidates
-  alone, and the mean FtM over the voxels reachable in every map (all normalised by one R, the
-  largest map's R_max), from which the candidate count an unrefined map needs to match the refined N
-  map (log-linear interpolation between the measured counts).
+* ``refine`` (f32): whole-hand maps at N, 2N, 4N, 8N, 16N quasi-random candidates (same key, so
+  every candidate set contains the smaller ones, same grids); the N map refined by
+  :func:`ftm_jax.maps.refine_maps` (forward-mode derivatives, the default, in the full run; central
+  differences in the quick one; ``--derivatives jvp central`` for both), and once more through
+  ``build_map(..., refine=...)``, checked equal. Per finger (all five): the per-voxel FtM gain of refinement over the random candidates
+  alone (mean, median and max relative gain, fraction of voxels improved), and the mean FtM over the
+  voxels reachable in every map (all normalised by one R, the largest unrefined map's R_max), from
+  which the candidate count an unrefined map needs to match the refined N map (log-linear
+  interpolation between the counts) and so the candidates refinement saves.
 * ``optimize`` (f32): :func:`ftm_jax.design.optimize_design` of the index finger's moment arms (C4's
   sign pattern, 5-15 mm, their sum fixed at the paper's) for the mean FtM over the whole workspace
   and over a task region under the palm; and of moment arms plus tendon force limits (sum of f_max
@@ -38,12 +40,12 @@ from benchmarks import common
 NAME = "design"
 MODULE = "benchmarks.bench_design"
 
-FULL = dict(voxel_size=0.004, candidates=1 << 15, factors=[4, 16, 64], iterations=24,
-            central=True, opt_candidates=1 << 14, opt_steps=40, confirm_factor=4,
+FULL = dict(voxel_size=0.004, candidates=1 << 15, factors=[2, 4, 8, 16], iterations=24,
+            derivatives=["jvp"], opt_candidates=1 << 14, opt_steps=40, confirm_factor=4,
             grad_candidates=1 << 13, chunk=1 << 14)
-QUICK = dict(voxel_size=0.006, candidates=1 << 12, factors=[4], iterations=6, central=False,
-             opt_candidates=1 << 12, opt_steps=3, confirm_factor=2, grad_candidates=1 << 11,
-             chunk=1 << 12)
+QUICK = dict(voxel_size=0.006, candidates=1 << 12, factors=[4], iterations=6,
+             derivatives=["central"], opt_candidates=1 << 12, opt_steps=3, confirm_factor=2,
+             grad_candidates=1 << 11, chunk=1 << 12)
 
 #: The task region of the optimisation (hand frame, m): a box under the palm (which faces -Z), under
 #: its distal half; the objective is the mean FtM at the initial map's reachable voxels inside it.
@@ -84,6 +86,8 @@ def _refine_case(case):
   n0 = case["candidates"]
   counts = [n0] + [n0 * f for f in case["factors"]]
   key = jax.random.key(case["seed"])
+  # every count: the same key (each candidate set contains the smaller ones) and the same grids
+  # (build_map sizes them from the key's pre-pass, whatever the count)
   maps, builds = {}, {}
   for n in counts:
     m = build_map(hand, None, voxel_size=case["voxel_size"], candidates=n,
@@ -92,38 +96,56 @@ def _refine_case(case):
     meta = next(iter(m.values())).metadata
     builds[n] = {"compile_s": meta["compile_seconds"], "run_s": meta["run_seconds"]}
   refined, timings = {}, {}
-  modes = ["jvp"] + (["central"] if case["central"] else [])
+  modes = list(case["derivatives"])
   for mode in modes:
+    settings = R.RefineSettings(iterations=case["iterations"], derivative=mode)
     t0 = time.perf_counter()
-    refined[mode] = R.refine_maps(hand, maps[n0], iterations=case["iterations"], derivative=mode)
+    refined[mode] = R.refine_maps(hand, maps[n0], **settings._asdict())
     first = time.perf_counter() - t0
     t0 = time.perf_counter()
-    refined[mode] = R.refine_maps(hand, maps[n0], iterations=case["iterations"], derivative=mode)
+    refined[mode] = R.refine_maps(hand, maps[n0], **settings._asdict())
     run = time.perf_counter() - t0
     timings[mode] = {"first_call_s": first, "run_s": run, "compile_s": max(0.0, first - run)}
+  # the same through build_map(refine=...): the compiled map and refinement programs are reused
+  via = build_map(hand, None, voxel_size=case["voxel_size"], candidates=n0,
+                  chunk_size=min(n0, case["chunk"]), key=key,
+                  refine=R.RefineSettings(iterations=case["iterations"], derivative=modes[0]))
+  same = all(np.array_equal(getattr(via[f], k), getattr(refined[modes[0]][f], k))
+             for f in hand.fingers for k in ("q", "ftm", "fi", "dmi", "jli", "radius"))
   fingers = {}
   for f in hand.fingers:
     r_ref = max(maps[n][f].r_max for n in counts)
-    out = {"r_ref": r_ref, "voxels": maps[n0][f].num_reachable}
+    out = {"r_ref": r_ref, "voxels": maps[n0][f].num_reachable,
+           "joints": len(hand.finger(f).joint_names)}
     for mode in modes:
       out[f"gain_{mode}"] = R.refinement_gain(maps[n0][f], refined[mode][f])
     labels = {f"N={n}": maps[n][f] for n in counts}
-    labels[f"N={n0}+refine"] = refined["jvp"][f]
+    for mode in modes:
+      labels[f"N={n0}+refine[{mode}]"] = refined[mode][f]
     cm = R.common_voxel_means(labels, r_ref)
     unref = [cm["means"][f"N={n}"] for n in counts]
-    target = cm["means"][f"N={n0}+refine"]
-    eq = _equivalent_candidates(counts, unref, target)
     out["common_voxels"] = cm["voxels"]
     out["common_means"] = cm["means"]
-    out["equivalent_candidates"] = eq
-    out["candidates_saved_factor"] = None if eq is None else eq / n0
-    out["note"] = ("mean FtM (normalised by r_ref) over the voxels reachable in every map; "
+    for mode in modes:
+      eq = _equivalent_candidates(counts, unref, cm["means"][f"N={n0}+refine[{mode}]"])
+      out[f"equivalent_candidates_{mode}"] = eq
+      out[f"candidates_saved_{mode}"] = None if eq is None else eq - n0
+      out[f"candidates_saved_factor_{mode}"] = None if eq is None else eq / n0
+    out["equivalent_candidates"] = out[f"equivalent_candidates_{modes[0]}"]
+    out["candidates_saved"] = out[f"candidates_saved_{modes[0]}"]
+    out["candidates_saved_factor"] = out[f"candidates_saved_factor_{modes[0]}"]
+    out["note"] = ("gain_*: per reachable voxel of the N map, refined against random candidates "
+                   "alone (same R_max); common_means: mean FtM (DMI normalised by r_ref, the largest "
+                   "R_max of the unrefined maps) over the voxels reachable in every map; "
                    "equivalent_candidates: the unrefined map's candidate count that matches the "
-                   f"refined N={n0} map's mean (None: more than {counts[-1]})")
+                   f"refined N={n0} map's mean (log-linear interpolation; None: more than "
+                   f"{counts[-1]}); candidates_saved = equivalent - N")
     fingers[f] = out
   voxels = sum(maps[n0][f].num_reachable for f in hand.fingers)
   return {"counts": counts, "builds": builds, "refine_timings": timings, "fingers": fingers,
-          "refined_voxels": voxels, "items_per_s": voxels / timings["jvp"]["run_s"]}
+          "derivatives": modes, "iterations": case["iterations"], "refined_voxels": voxels,
+          "build_map_refine_equals_refine_maps": bool(same),
+          "items_per_s": voxels / timings[modes[0]]["run_s"]}
 
 
 # ------------------------------------------------------------------------------------ optimize
@@ -183,6 +205,8 @@ def _optimize_case(case):
                              "gain": s_best / s_init - 1 if s_init > 0 else None},
         "within_bounds": opt.within_bounds(res.design, res.bounds),
         "moment_arms_mm": (1000 * np.asarray(res.design.moment_arms)).round(3).tolist(),
+        "design_full_precision": {"moment_arms_m": np.asarray(res.design.moment_arms).tolist(),
+                                  "f_max_N": np.asarray(res.design.f_max).tolist()},
         "f_max_N": np.asarray(res.design.f_max).round(3).tolist(),
         "history": res.history["score"],
         "first_step_s": secs[0], "step_s_median": float(np.median(secs[1:])) if len(secs) > 1
@@ -250,9 +274,10 @@ def _gradient_case(case):
   kink = {"jax_directional": float(np.sum(np.asarray(g0.moment_arms) * e)),
           "forward_difference": (float(sp) - float(s0)) / h,
           "backward_difference": (float(s0) - float(sm)) / h, "step": h,
-          "note": "C4 has linearly dependent column triples (c1 + c5 = c3 + c7 = -2 c4): coincident "
-                  "facets split under a perturbation, so the score has a kink there; JAX returns "
-                  "the mean of the tied facets' derivatives"}
+          "note": "one-sided differences differ: the score has a kink at C4 (its columns are "
+                  "linearly dependent in triples, c1 + c5 = c3 + c7 = -2 c4, so facets of the torque "
+                  "zonotope coincide and split under a perturbation); jax.grad gives one element "
+                  "of the generalised gradient there"}
   value_only = []
   for _ in range(3):
     t0 = time.perf_counter()
@@ -282,6 +307,11 @@ def add_arguments(p) -> None:
   p.add_argument("--candidates", type=int, help="candidates N of the refinement case's base map")
   p.add_argument("--voxel-size", type=float, help="voxel edge (m)")
   p.add_argument("--opt-steps", type=int, help="optimiser steps")
+  p.add_argument("--factors", type=int, nargs="+",
+                 help="refinement case: unrefined maps at N times these factors (default 2 4 8 16)")
+  p.add_argument("--iterations", type=int, help="refinement case: gradient steps per voxel")
+  p.add_argument("--derivatives", nargs="+", choices=("jvp", "central"),
+                 help="refinement case: derivative modes (the first is the headline)")
 
 
 def _entry(r: dict) -> dict:
@@ -292,7 +322,7 @@ def _entry(r: dict) -> dict:
     return e
   e.update({k: v for k, v in r.items() if k not in ("case", "jax")})
   if c["kind"] == "refine":
-    t = r["refine_timings"]["jvp"]
+    t = r["refine_timings"][r["derivatives"][0]]
     e["n"] = r["refined_voxels"]
     e["time_s"] = {"median": t["run_s"]}
     e["throughput_items_per_s"] = r["items_per_s"]
@@ -309,8 +339,13 @@ def _headline(entries) -> dict:
       continue
     if e["kind"] == "refine":
       for f, v in e["fingers"].items():
-        h[f"refine_{f}_mean_relative_gain"] = v["gain_jvp"]["mean_relative_gain"]
-        h[f"refine_{f}_median_relative_gain"] = v["gain_jvp"]["median_relative_gain"]
+        g = v[f"gain_{e['derivatives'][0]}"]
+        h[f"refine_{f}_mean_relative_gain"] = g["mean_relative_gain"]
+        h[f"refine_{f}_median_relative_gain"] = g["median_relative_gain"]
+        h[f"refine_{f}_gain_of_mean"] = g["gain_of_mean"]
+        h[f"refine_{f}_max_relative_gain"] = g["max_relative_gain"]
+        h[f"refine_{f}_improved_fraction"] = g["improved_fraction"]
+        h[f"refine_{f}_candidates_saved"] = v["candidates_saved"]
         h[f"refine_{f}_candidates_saved_factor"] = v["candidates_saved_factor"]
     elif e["kind"] == "optimize":
       for name, v in e["runs"].items():
@@ -322,10 +357,31 @@ def _headline(entries) -> dict:
   return h
 
 
+def _earlier_entries(device: str, dtype: str, rerun: set) -> list:
+  """Cases of an earlier result file that this run did not repeat (``--cases`` a subset), kept with
+  the date of their run, so that one file holds every case of its dtype."""
+  import json
+  path = common.result_path(NAME, device, dtype)
+  if not path.exists():
+    return []
+  try:
+    doc = json.loads(path.read_text())
+  except (OSError, json.JSONDecodeError):
+    return []
+  keep = []
+  for e in doc.get("cases", []):
+    if e.get("kind") in rerun or "error" in e:
+      continue
+    e.setdefault("run_date", doc.get("date"))
+    keep.append(e)
+  return keep
+
+
 def main(args) -> list:
   p = dict(QUICK if args.quick else FULL)
   for key, attr in (("candidates", "candidates"), ("voxel_size", "voxel_size"),
-                    ("opt_steps", "opt_steps")):
+                    ("opt_steps", "opt_steps"), ("factors", "factors"),
+                    ("iterations", "iterations"), ("derivatives", "derivatives")):
     if getattr(args, attr, None) is not None:
       p[key] = getattr(args, attr)
   p["seed"] = args.seed
@@ -344,6 +400,7 @@ def main(args) -> list:
   written = []
   for dt, rs in per_dtype.items():
     entries = [_entry(r) for r in rs]
+    entries += _earlier_entries(device, dt, {e["kind"] for e in entries})
     payload = common.header(NAME, args, everything, started, load0)
     payload.update({
         "sizes": p,
@@ -363,7 +420,7 @@ def main(args) -> list:
   return written
 
 
-if __name__ == "__main__":  # python -m benchmarks.bench_design [options] (same as: -m benchmarks design)
+if __name__ == "__main__":  # python -m benchmarks.bench_design [options]
   import argparse
   import sys
 

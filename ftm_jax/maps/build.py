@@ -408,7 +408,7 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
               method: str = "sample", key=None, chunk_size: int = 1 << 14,
               model: str = "projection", gravity: bool = False, ik_iterations: int = 40,
               prepass: int = 1 << 16, grids: dict | None = None, r_max: dict | None = None,
-              devices=None, progress: Callable[[int, int], None] | None = None):
+              devices=None, progress: Callable[[int, int], None] | None = None, refine=None):
   """Build the FtM map of one finger, several, or the whole hand (paper Sec. III-E).
 
   Args:
@@ -427,7 +427,8 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
     model: fingertip force set, ``"projection"`` (eq. 14) or ``"equilibrium"``.
     gravity: include the gravity torque bias ``G(q)`` (paper footnote 3).
     ik_iterations: DLS iterations for ``"ik"``.
-    prepass: quasi-random configurations used to size the grid (and, for ``"ik"``, to find targets).
+    prepass: quasi-random configurations used to size the grid (a fixed set, independent of ``key``,
+      so maps of the same fingers and voxel size share one grid) and, for ``"ik"``, to find targets.
     grids: optional finger -> :class:`Grid` to use instead of sizing one.
     r_max: optional finger -> reference R_max for the DMI normalisation (eq. 20), to compare maps on
       one scale (different candidate counts, designs); default: each finger's own largest R.
@@ -435,6 +436,12 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
       candidate chunks are split over a 1-D device mesh with ``shard_map`` and the per-voxel
       selection merged across devices; the map equals the one-device map for the same key.
     progress: optional ``callback(done_chunks, total_chunks)`` called from inside the computation.
+    refine: nullspace refinement of the built maps (:mod:`ftm_jax.maps.refine`): None or 0 (off, the
+      default), an iteration count, or a :class:`~ftm_jax.maps.refine.RefineSettings`. Every voxel's
+      best candidate is improved by projected gradient ascent on log FtM in the nullspace of the tip
+      Jacobian (tip kept in its voxel, joints in their limits, the map's R_max kept); no voxel's FtM
+      is lowered. The same as ``refine_maps(hand, build_map(...), ...)``; ``metadata["refine"]``
+      records the settings and the gain.
 
   Returns:
     An :class:`FtmMap` for a single name, else a dict of them.
@@ -453,7 +460,9 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
   prob = _problem(hand, names)
   t0 = time.perf_counter()
   if grids is None:
-    bounds = workspace_bounds(hand, names, samples=prepass, key=k_bounds)
+    # a fixed key (not the caller's): the grid depends only on the hand, fingers, voxel size and
+    # prepass, so maps made with other keys share it (and the compiled program)
+    bounds = workspace_bounds(hand, names, samples=prepass)
     grids = {n: make_grid(*bounds[n], voxel_size) for n in names}
   glist = tuple(grids[n] for n in names)
   specs = tuple(hand.finger(n).spec for n in names)
@@ -503,6 +512,9 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
           "key": np.asarray(jax.random.key_data(key)).tolist()}
   maps = {n: _to_map(hand, n, g, float(r), *res, meta)
           for n, g, r, res in zip(names, glist, r_refs, out)}
+  if refine is not None:
+    from ftm_jax.maps.refine import refine_built  # not at the top: maps.refine imports this module
+    maps = refine_built(hand, maps, refine)
   if isinstance(finger, str):
     return maps[finger]
   return maps

@@ -1,0 +1,489 @@
+"""Scores of FtM maps as differentiable functions of a finger's design.
+
+A *design* is what the paper's Sec. VI proposes to optimise with FtM as the guide: the tendon routing
+(moment arms, the entries of C with C's sign pattern kept), the tendon force limits ``f_max`` and,
+optionally, link lengths (``mx.body_pos`` of the finger's link bodies). A *score* is a weighted mean
+of FtM over voxels of a map: the whole reachable workspace, or a task region (a box or points).
+
+Differentiability. With the candidate set held fixed (same key, grid and count), a voxel's FtM is
+the largest of its candidates' ``JLI * (R / R_ref) * FI``: a maximum of piecewise-smooth functions of
+C and ``f_max`` (JLI and the tips do not depend on them). The score is therefore continuous in C and
+f_max and differentiable wherever no voxel's best candidate ties and no active facet switches;
+``jax.grad`` through the compiled map program gives that derivative (the winner's gradient in every
+voxel, Danskin's theorem). Link lengths also move the fingertips, so a candidate may change voxel: the
+score is piecewise continuous in the lengths, and the gradient is that of the fixed voxel assignment.
+The paper's C4 itself sits on a kink: its columns are linearly dependent in triples
+(``c1 + c5 = c3 + c7 = -2 c4``), so facets of the torque zonotope coincide there and split under a
+change of the moment arms; one-sided derivatives differ (by ~1 % for the index finger's workspace
+score) and ``jax.grad`` returns one element of the generalised gradient. Away from such designs it
+matches central differences of rebuilt maps (``tests/design``).
+
+Normalisation. The DMI is ``R / R_ref`` with a fixed reference ``R_ref`` (the initial design's own
+``R_max``, eq. 20) for every design compared, so that a score measures absolute improvement: with each
+design's own ``R_max`` a design that raised every radius by the same factor would score the same.
+
+References:
+  Li et al. 2024, Sec. III-E (voxelized map), eqs. 20, 24, Sec. VI (tendon routing via FtM).
+  Danskin, "The theory of max-min, with applications", SIAM J. Appl. Math. 14(4), 1966.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from typing import Callable, NamedTuple, Sequence
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ftm_jax.errors import FtmError
+from ftm_jax.hand.model import Hand
+from ftm_jax.maps import sampling
+from ftm_jax.maps.build import (Grid, _finish, _problem, evaluate, init_state, update_state,
+                                voxel_index)
+from ftm_jax.maps.ftm_map import FtmMap
+
+#: Design fields, in :class:`Design` order.
+FIELDS = ("moment_arms", "f_max", "lengths")
+#: hand.__dict__ entries holding compiled programs that take the spec and the MJX model as arguments;
+#: a designed copy of a hand shares them (see :func:`design_hand`).
+_SHARED_CACHES = ("_map_programs", "_bounds_programs", "_kinematics_cache", "_design_programs",
+                  "_refine_programs")
+
+
+class Design(NamedTuple):
+  """A finger's design parameters, in SI units (a pytree).
+
+  Attributes:
+    moment_arms: (m, n) moment-arm magnitudes ``|C|`` (m); C = ``sign(C0) * moment_arms``, so entries
+      where the initial coupling ``C0`` is 0 stay 0 (the routing's sign pattern is kept).
+    f_max: (n,) maximal tendon forces (N).
+    lengths: (k,) link lengths (m): the norms of ``body_pos`` of the bodies listed by
+      :func:`link_bodies` (each body keeps its offset's direction).
+  """
+  moment_arms: jnp.ndarray
+  f_max: jnp.ndarray
+  lengths: jnp.ndarray
+
+
+class Objective(NamedTuple):
+  """A map score ``sum_v w_v FtM_v / sum_v w_v [reach_v or count_unreachable]`` (a pytree).
+
+  Attributes:
+    weights: (V,) voxel weights over the flattened grid (C order).
+    count_unreachable: () 1.0 to count unreachable voxels of the region as FtM 0 (task regions), 0.0
+      to average over reachable voxels only (the whole workspace).
+  """
+  weights: jnp.ndarray
+  count_unreachable: jnp.ndarray
+
+
+class Box(NamedTuple):
+  """An axis-aligned box in the hand frame (m): a task region."""
+  lo: np.ndarray
+  hi: np.ndarray
+
+
+# ------------------------------------------------------------------------------------ the design
+
+def link_bodies(hand: Hand, finger: str) -> tuple[int, ...]:
+  """Bodies whose ``body_pos`` are the finger's link lengths.
+
+  The bodies on the chain from the first joint's body to the fingertip body, after the first, whose
+  offset from their parent is not zero (Shadow Hand index: ``ffmiddle`` 45 mm and ``ffdistal`` 25 mm,
+  the proximal and middle phalanges). The distal phalanx's length is the tip site's offset, a constant
+  of the compiled programs, and is not a design parameter here.
+
+  Args:
+    hand: the hand.
+    finger: finger name.
+
+  Returns:
+    Body ids, proximal to distal.
+  """
+  m = hand.mj_model
+  f = hand.finger(finger)
+  chain, b = [], int(f.tip_body)
+  first = int(m.jnt_bodyid[m.joint(f.joint_names[0]).id])
+  while b != first:
+    chain.append(b)
+    b = int(m.body_parentid[b])
+    if b == 0:
+      raise FtmError("the tip body is not below the first joint's body", finger=finger)
+  return tuple(b for b in chain[::-1] if np.linalg.norm(m.body_pos[b]) > 0)
+
+
+def sign_pattern(hand: Hand, finger: str) -> np.ndarray:
+  """(m, n) ``sign(C0)`` of the finger's coupling: +1 flexor, -1 extensor, 0 no moment arm."""
+  return np.sign(np.asarray(hand.finger(finger).spec.coupling))
+
+
+def initial_design(hand: Hand, finger: str) -> Design:
+  """The hand's current design of a finger (float64 numpy arrays)."""
+  spec = hand.finger(finger).spec
+  pos = np.asarray(hand.mj_model.body_pos)[list(link_bodies(hand, finger))]
+  return Design(np.abs(np.asarray(spec.coupling, np.float64)),
+                np.asarray(spec.f_max, np.float64).copy(), np.linalg.norm(pos, axis=-1))
+
+
+def _unit_offsets(hand: Hand, finger: str) -> np.ndarray:
+  pos = np.asarray(hand.mj_model.body_pos, np.float64)[list(link_bodies(hand, finger))]
+  return pos / np.linalg.norm(pos, axis=-1, keepdims=True)
+
+
+def apply_design(hand: Hand, finger: str, design: Design, spec, mx):
+  """The finger spec and MJX model of a design (traceable: design may hold traced values).
+
+  Args:
+    hand: the hand (for the sign pattern and the link bodies).
+    finger: finger name.
+    design: the :class:`Design`; a field that is None keeps the hand's value.
+    spec: the finger's base :class:`~ftm_jax.metrics.spec.FingerSpec`.
+    mx: the base MJX model.
+
+  Returns:
+    ``(spec, mx)`` with ``coupling = sign(C0) * moment_arms``, ``f_max`` and the link bodies'
+    ``body_pos`` replaced (unvalidated: validate concrete designs with :func:`design_spec`).
+  """
+  changes = {}
+  if design.moment_arms is not None:
+    changes["coupling"] = jnp.asarray(sign_pattern(hand, finger), design.moment_arms.dtype) * (
+        design.moment_arms)
+  if design.f_max is not None:
+    changes["f_max"] = design.f_max
+  spec = spec.replace(validate=False, **changes) if changes else spec
+  if design.lengths is not None:
+    ids = np.asarray(link_bodies(hand, finger))
+    chex.assert_shape(design.lengths, (len(ids),))
+    units = jnp.asarray(_unit_offsets(hand, finger), mx.body_pos.dtype)
+    pos = units * jnp.asarray(design.lengths, mx.body_pos.dtype)[:, None]
+    mx = mx.replace(body_pos=mx.body_pos.at[ids].set(pos))
+  return spec, mx
+
+
+def design_spec(hand: Hand, finger: str, design: Design):
+  """The validated :class:`~ftm_jax.metrics.spec.FingerSpec` of a concrete design.
+
+  Raises:
+    FtmError: when the design's torque set does not contain zero torque or does not span every
+      torque direction (see :class:`~ftm_jax.metrics.spec.FingerSpec`).
+  """
+  base = hand.finger(finger).spec
+  sign = sign_pattern(hand, finger)
+  d0 = initial_design(hand, finger)
+  design = Design(*(d if d is not None else i for d, i in zip(design, d0)))
+  return base.replace(coupling=sign * np.asarray(design.moment_arms, np.float64),
+                      f_max=np.asarray(design.f_max, np.float64))
+
+
+def design_hand(hand: Hand, finger: str, design: Design) -> Hand:
+  """A copy of the hand with one finger redesigned, for rebuilding its map with ``build_map``.
+
+  The copy gets the validated spec, a model with the new link lengths (MuJoCo and MJX), the design
+  appended to ``spec_text`` as comments (maps record it), and shares the hand's compiled programs:
+  they take the specs and the MJX model as arguments, and nothing they close over (joint addresses,
+  tip body and offset, frame, qpos0) changes with the design.
+
+  Args:
+    hand: the hand.
+    finger: finger name.
+    design: a concrete :class:`Design` (a field that is None keeps the hand's value).
+
+  Returns:
+    The redesigned :class:`Hand`.
+  """
+  f = hand.finger(finger)
+  d0 = initial_design(hand, finger)
+  design = Design(*(d if d is not None else i for d, i in zip(design, d0)))
+  fingers = dict(hand.fingers)
+  fingers[finger] = dataclasses.replace(f, spec=design_spec(hand, finger, design))
+  mj = hand.mj_model
+  ids = list(link_bodies(hand, finger))
+  pos = _unit_offsets(hand, finger) * np.asarray(design.lengths, np.float64)[:, None]
+  if not np.allclose(pos, np.asarray(mj.body_pos)[ids], rtol=0, atol=1e-12):
+    mj = copy.deepcopy(mj)
+    mj.body_pos[ids] = pos
+  note = (f"\n# ftm_jax.design: finger {finger!r} redesigned (maps of this hand record it):\n"
+          f"#   coupling (m) = {np.round(fingers[finger].spec.coupling, 6).tolist()}\n"
+          f"#   f_max (N) = {np.round(fingers[finger].spec.f_max, 4).tolist()}\n"
+          f"#   link lengths (m) = {np.round(np.asarray(design.lengths), 6).tolist()}\n")
+  out = dataclasses.replace(hand, fingers=fingers, mj_model=mj, spec_text=hand.spec_text + note)
+  for k in _SHARED_CACHES:
+    out.__dict__[k] = hand.__dict__.setdefault(k, {})
+  if mj is hand.mj_model:
+    out.__dict__["mjx_model"] = hand.mjx_model
+  else:
+    mx = hand.mjx_model
+    out.__dict__["mjx_model"] = mx.replace(
+        body_pos=mx.body_pos.at[np.asarray(ids)].set(jnp.asarray(pos, mx.body_pos.dtype)))
+  return out
+
+
+# ------------------------------------------------------------------------------------ objectives
+
+def grid_centers(grid: Grid) -> np.ndarray:
+  """(V, 3) voxel centres of a grid, flattened in C order (the maps' voxel order)."""
+  idx = np.stack(np.meshgrid(*[np.arange(s) for s in grid.shape], indexing="ij"), axis=-1)
+  return (np.asarray(grid.origin) + grid.voxel_size * idx).reshape(-1, 3)
+
+
+def grid_of(m: FtmMap) -> Grid:
+  """The :class:`~ftm_jax.maps.build.Grid` a map was built on."""
+  return Grid(origin=np.asarray(m.origin, np.float64), voxel_size=float(m.voxel_size),
+              shape=m.shape)
+
+
+def workspace_objective(grid: Grid) -> Objective:
+  """Mean FtM over the reachable voxels (the task-independent score)."""
+  return Objective(np.ones(grid.size), np.asarray(0.0))
+
+
+def box_objective(grid: Grid, lo, hi) -> Objective:
+  """Mean FtM over the voxels whose centres lie in the box ``[lo, hi]``; unreachable ones count 0.
+
+  Raises:
+    FtmError: if no voxel centre of the grid lies in the box.
+  """
+  lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+  c = grid_centers(grid)
+  w = np.all((c >= lo) & (c <= hi), axis=-1).astype(np.float64)
+  if not w.any():
+    raise FtmError(f"no voxel centre lies in the box {lo.tolist()} - {hi.tolist()}", field="box")
+  return Objective(w, np.asarray(1.0))
+
+
+def points_objective(grid: Grid, points) -> Objective:
+  """Mean FtM at task points (each weighs its voxel once per point); unreachable ones count 0.
+
+  Raises:
+    FtmError: if no point lies in the grid.
+  """
+  pts = np.asarray(points, np.float64).reshape(-1, 3)
+  idx = np.rint((pts - np.asarray(grid.origin)) / grid.voxel_size).astype(np.int64)
+  inside = np.all((idx >= 0) & (idx < np.asarray(grid.shape)), axis=-1)
+  if not inside.any():
+    raise FtmError("no task point lies in the map's grid", field="points")
+  flat = np.ravel_multi_index(tuple(idx[inside].T), grid.shape)
+  return Objective(np.bincount(flat, minlength=grid.size).astype(np.float64), np.asarray(1.0))
+
+
+def resolve_objective(objective, grid: Grid, initial_map: FtmMap | None = None) -> Objective:
+  """An :class:`Objective` from ``"workspace"``, a :class:`Box`, (P, 3) points, an Objective, or a
+  callable ``f(initial_map)`` returning one of those."""
+  if callable(objective) and not isinstance(objective, (Objective, Box)):
+    if initial_map is None:
+      raise FtmError("a callable objective needs the initial map", field="objective")
+    objective = objective(initial_map)
+  if isinstance(objective, Objective):
+    chex.assert_shape(objective.weights, (grid.size,))
+    return objective
+  if isinstance(objective, str):
+    if objective != "workspace":
+      raise FtmError(f"expected 'workspace', a Box or points, got {objective!r}", field="objective")
+    return workspace_objective(grid)
+  if isinstance(objective, Box):
+    return box_objective(grid, objective.lo, objective.hi)
+  return points_objective(grid, objective)
+
+
+def objective_value(objective: Objective, ftm, reach):
+  """The score of flat per-voxel FtM (V,) and reachability (V,) under an objective (jnp).
+
+  Returns:
+    ``sum_v w_v FtM_v / sum_v w_v d_v`` with ``d_v = 1`` where reachable, else ``count_unreachable``;
+    0 when the denominator is 0.
+  """
+  w = jnp.asarray(objective.weights, ftm.dtype)
+  chex.assert_equal_shape([w, ftm, reach])
+  den = jnp.sum(jnp.where(reach, w, w * jnp.asarray(objective.count_unreachable, ftm.dtype)))
+  num = jnp.sum(jnp.where(reach, w * ftm, 0.0))
+  return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0)
+
+
+def score_map(m: FtmMap, objective) -> float:
+  """The score of a built map (NumPy, float64) under an objective (anything
+  :func:`resolve_objective` takes)."""
+  obj = resolve_objective(objective, grid_of(m), m)
+  w = np.asarray(obj.weights, np.float64)
+  reach = m.reachable.reshape(-1)
+  den = np.sum(np.where(reach, w, w * float(obj.count_unreachable)))
+  num = np.sum(np.where(reach, w * m.ftm.reshape(-1).astype(np.float64), 0.0))
+  return float(num / den) if den > 0 else 0.0
+
+
+# ---------------------------------------------------------------------------- the score program
+
+class ScoreAux(NamedTuple):
+  """What the score program returns besides the score (flat over the grid).
+
+  Attributes:
+    ftm: (V,) FtM per voxel (normalised by the reference R).
+    reach: (V,) bool.
+    q: (V, m) each voxel's best candidate (to check that no selection switched between two designs).
+    r_max: () the design's own largest R over all candidates.
+  """
+  ftm: jnp.ndarray
+  reach: jnp.ndarray
+  q: jnp.ndarray
+  r_max: jnp.ndarray
+
+
+class ScoreProgram(NamedTuple):
+  """Compiled score of one finger's map on a fixed grid and candidate set.
+
+  Attributes:
+    value: ``value(design, key, r_ref, objective) -> (score, ScoreAux)``.
+    value_and_grad: ``value_and_grad(design, key, r_ref, objective) -> ((score, aux), grads)`` with
+      ``grads`` a :class:`Design` holding the gradient of every free field and None elsewhere.
+    free: the fields differentiated (always ``moment_arms`` and ``f_max``, and ``lengths`` if asked).
+    evaluated: number of candidates evaluated (chunks * chunk size).
+  """
+  value: Callable
+  value_and_grad: Callable
+  free: tuple[str, ...]
+  evaluated: int
+
+
+def _state_program(hand, prob, grid, *, candidates, chunk, model, gravity):
+  """``run(mx, spec, key) -> VoxelState``: the map builder's sample loop for one finger (the body of
+  ``maps.build._sample_program``), with each chunk rematerialised in the backward pass when there are
+  several, so that the gradient's memory is that of one chunk, not of every candidate."""
+  n_chunks = max(1, math.ceil(candidates / chunk))
+  dim = prob.dims[0]
+
+  def run(mx, spec, key):
+    dtype = mx.body_pos.dtype
+    st0 = init_state(grid, dim, np.shape(spec.directions)[0], dtype)
+
+    def body(st, c):
+      u = sampling.rd_points(key, c * chunk, chunk, dim, dtype)
+      valid_n = (c * chunk + jnp.arange(chunk)) < candidates
+      q = jax.vmap(sampling.configurations, in_axes=(0, None, None))(u, spec.q_min, spec.q_max)
+      ((tip, a),) = evaluate(hand, prob, mx, (spec,), (q,), model=model, gravity=gravity)
+      flat, inside = voxel_index(grid, tip)
+      st = st._replace(r_max=jnp.maximum(st.r_max, jnp.max(jnp.where(valid_n, a.radius, 0.0))),
+                       outside=st.outside + jnp.sum(valid_n & ~inside, dtype=jnp.int32))
+      return update_state(st, flat, inside & valid_n, q, a), None
+
+    # several chunks: recompute each chunk in the backward pass (memory of one chunk, not of every
+    # candidate); one chunk: nothing to save, and remat would only slow the compile
+    step = jax.checkpoint(body) if n_chunks > 1 else body
+    st, _ = jax.lax.scan(step, st0, jnp.arange(n_chunks))
+    return st
+
+  return run, n_chunks * chunk
+
+
+def score_program(hand: Hand, finger: str, grid: Grid, *, candidates: int, chunk_size: int,
+                  model: str = "projection", gravity: bool = False,
+                  free: Sequence[str] = ("moment_arms",)) -> ScoreProgram:
+  """The compiled score of a finger's map as a function of its design (cached on the hand).
+
+  The program is ``build_map(hand, finger, grids={finger: grid}, candidates=candidates,
+  chunk_size=chunk_size, key=key, r_max={finger: r_ref})`` followed by the objective, with the design
+  applied first: for the same key it selects the same candidates as that call, so its score equals the
+  rebuilt map's :func:`score_map` (up to rounding).
+
+  The gradients of ``moment_arms`` and ``f_max`` are always computed (they enter only the metrics,
+  and one program then serves both); ``lengths`` only when in ``free`` (a derivative through MJX,
+  which compiles and runs slower). A design field given as None takes the hand's value. Link lengths
+  are applied only by a program with ``"lengths"`` in ``free``; otherwise the MJX model is used as
+  it is.
+
+  Args:
+    hand: the hand.
+    finger: finger name.
+    grid: the voxel grid (fixed: voxels do not move with the design).
+    candidates: quasi-random candidates (held fixed by the key).
+    chunk_size: candidates per chunk.
+    model: fingertip force model.
+    gravity: gravity torque bias.
+    free: design fields to differentiate (any of :data:`FIELDS`).
+
+  Returns:
+    A :class:`ScoreProgram`.
+  """
+  free = tuple(free)
+  bad = [k for k in free if k not in FIELDS]
+  if bad or not free:
+    raise FtmError(f"free must name some of {FIELDS}, got {free}", field="params")
+  free = ("moment_arms", "f_max") + (("lengths",) if "lengths" in free else ())
+  hand.finger(finger)
+  cache = hand.__dict__.setdefault("_design_programs", {})
+  ckey = (finger, tuple(np.asarray(grid.origin).tolist()), grid.voxel_size, tuple(grid.shape),
+          int(candidates), int(chunk_size), model, bool(gravity), free,
+          str(hand.mjx_model.body_pos.dtype))
+  if ckey not in cache:
+    cache[ckey] = _compile_score(hand, finger, grid, candidates=int(candidates),
+                                 chunk=int(chunk_size), model=model, gravity=gravity, free=free)
+  jv, jvg, total = cache[ckey]
+  spec0, mx0 = hand.finger(finger).spec, hand.mjx_model
+  dtype = mx0.body_pos.dtype
+  d0 = initial_design(hand, finger)
+
+  def call(fn):
+    def wrapped(design, key, r_ref, objective):
+      design = Design(design.moment_arms if design.moment_arms is not None else d0.moment_arms,
+                      design.f_max if design.f_max is not None else d0.f_max,
+                      design.lengths if "lengths" in free or design.lengths is None else None)
+      if "lengths" in free and design.lengths is None:
+        design = design._replace(lengths=d0.lengths)
+      return fn(_as_design(design, dtype), spec0, mx0, key, jnp.asarray(r_ref, dtype),
+                _as_objective(objective))
+    return wrapped
+
+  return ScoreProgram(call(jv), call(jvg), free, total)
+
+
+def _compile_score(hand, finger, grid, *, candidates, chunk, model, gravity, free):
+  """jit-compiled ``value`` and ``value_and_grad`` of (design, spec0, mx0, key, r_ref, objective).
+
+  Only static data of the hand is closed over (joint addresses, tip, frame, qpos0, the sign pattern
+  and link directions, which a design keeps), so hands redesigned by :func:`design_hand` share them.
+  """
+  prob = _problem(hand, (finger,))
+  run, total = _state_program(hand, prob, grid, candidates=candidates, chunk=chunk, model=model,
+                              gravity=gravity)
+
+  def value(design, spec0, mx0, key, r_ref, objective):
+    spec, mx = apply_design(hand, finger, design, spec0, mx0)
+    _, k_run = jax.random.split(key)  # as build_map: the first half sizes the grid
+    st = run(mx, spec, k_run)
+    reach, _, ftm = _finish(st, r_ref)
+    return objective_value(objective, ftm, reach), ScoreAux(ftm, reach, st.q, st.r_max)
+
+  def value_and_grad(design, spec0, mx0, key, r_ref, objective):
+    parts = {k: getattr(design, k) for k in free}
+
+    def f(parts):
+      return value(design._replace(**parts), spec0, mx0, key, r_ref, objective)
+    out, g = jax.value_and_grad(f, has_aux=True)(parts)
+    return out, Design(*(g.get(k) for k in FIELDS))
+
+  return jax.jit(value), jax.jit(value_and_grad), total
+
+
+def _as_design(design: Design, dtype) -> Design:
+  return Design(*(None if x is None else jnp.asarray(x, dtype) for x in design))
+
+
+def _as_objective(obj: Objective) -> Objective:
+  return Objective(jnp.asarray(obj.weights), jnp.asarray(obj.count_unreachable))
+
+
+def box_points(m: FtmMap, lo, hi) -> np.ndarray:
+  """(P, 3) centres of a map's reachable voxels inside the box ``[lo, hi]``: a task region that the
+  finger is known to reach (for :func:`points_objective`).
+
+  Raises:
+    FtmError: if no reachable voxel lies in the box.
+  """
+  c = m.centers()[m.reachable]
+  sel = np.all((c >= np.asarray(lo)) & (c <= np.asarray(hi)), axis=-1)
+  if not sel.any():
+    raise FtmError(f"no reachable voxel of the {m.finger} map lies in the box", finger=m.finger,
+                   field="box")
+  return c[sel]
