@@ -16,7 +16,9 @@ Sub-benchmarks (one module each, see :data:`SUBBENCHMARKS`):
 * ``grasp``: gradient grasp search against the particle swarm on the paper's sphere example
   (``benchmarks/bench_grasp.py``);
 * ``design``: nullspace refinement gain, design gradients against finite differences, moment-arm
-  optimisation (``benchmarks/bench_design.py``).
+  optimisation (``benchmarks/bench_design.py``);
+* ``lp``: the fixed-iteration LP path for general tendon limits against the exact zonotope path and
+  HiGHS (``benchmarks/bench_lp.py``).
 
 Each writes ``benchmarks/results/<name>-<device>-<dtype>.json``; ``python -m benchmarks.make_table``
 turns those files into a Markdown table. Shared machinery lives in :mod:`benchmarks.common`.
@@ -33,4 +35,5 @@ SUBBENCHMARKS = {
     "surface": "benchmarks.bench_surface",
     "grasp": "benchmarks.bench_grasp",
     "design": "benchmarks.bench_design",
+    "lp": "benchmarks.bench_lp",
 }

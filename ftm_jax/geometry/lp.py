@@ -352,9 +352,17 @@ def _iterate(p: _Scaled, st: _State, tol) -> _State:
     fix = solve_n(eta * rp + dtau * p.b - _ax(p.a, dx))
     dx = dx + theta * _aty(p.a, fix)
     dy = dy + fix
-    ds = (xi_xs - s * dx) / xs_
     dw = eta * ru - dx + dtau
-    dz = (xi_wz - z * dw) / ws_
+    # each of ds, dz from its complementarity equation only where its divisor (x or w) is the larger
+    # of the two, and the other from the dual equation A^T dy + ds - dz - c dtau = eta rd: dividing
+    # by the vanishing one of x, w amplifies the rounding error of dx (a cancellation of terms of
+    # size z/w) into the dual residual, which stalled ~1% of random LPs near 1e-10 (float64)
+    ds_c = (xi_xs - s * dx) / xs_
+    dz_c = (xi_wz - z * dw) / ws_
+    aty = _aty(p.a, dy)
+    use_x = x >= w
+    ds = jnp.where(use_x, ds_c, eta * rd - aty + dz_c + p.c * dtau)
+    dz = jnp.where(use_x, aty + ds_c - p.c * dtau - eta * rd, dz_c)
     dk = (xi_tk - kap * dtau) / tau
     return dx, dw, ds, dz, dy, dtau, dk
 

@@ -25,10 +25,11 @@ for a whole batch). Variables ``x = (z, f, s)``: the ray length z, the tendon fo
   the exit distance along a unit u, is one LP, and ``rho(u) >= R`` for every u. The dual of the ray
   LP is ``min {h(a) : a.u = 1}`` (h the support function of P_acc), so its optimal dual a is a
   supporting normal of P_acc at the exit point, at distance ``s(u) = rho(u) (a.u)/|a|`` from the
-  origin. Rays are shot along a fixed direction set U (:func:`sphere_directions`, default 16), then
-  ``refine`` (default 2) more rays, each along the unit normal of the nearest supporting plane found
-  so far, and ``R_lp = max(0, min rho)`` over all of them. With theta the covering angle of U (every
-  unit vector lies within theta of some u in U, :func:`covering_angle`)::
+  origin. Rays are shot along a fixed direction set U (:func:`sphere_directions`, default 24), then
+  ``refine`` (default 2) more rounds in which every ray restarts along the unit normal of the
+  supporting plane its previous LP found (a local search from each of the 24 starts), and
+  ``R_lp = max(0, min rho)`` over all of them. With theta the covering angle of U (every unit vector
+  lies within theta of some u in U, :func:`covering_angle`)::
 
       R  <=  R_lp  <=  min_{u in U} rho(u)  <=  R / cos(theta)        (theta < 90 degrees)
 
@@ -38,14 +39,17 @@ for a whole batch). Variables ``x = (z, f, s)``: the ray length z, the tendon fo
   refinement does. (The minimum of the support function over U, ``min_U h(u)``, would only satisfy
   ``R <= min_U h(u) <= R cos(theta) + R_c sin(theta)`` with R_c the largest |x| in P_acc, by
   ``h(cos(phi) a* + sin(phi) v) <= cos(phi) R + sin(phi) R_c``: first order in theta and unbounded
-  relative to R for a flat P_acc, which is why rays are shot.) The refinement makes ``R_lp`` exact in
-  practice: the foot point ``R a*`` of the nearest facet lies in that facet (it is a point of P_acc at
-  distance R), so once the nearest supporting plane found is that facet, the ray along its normal
-  meets it at the foot point and ``rho = R``; an error delta in the (dual) normal costs only
-  ``R (1/cos(delta) - 1)``, second order. On box limits R_lp equals the exact zonotope R to ~1e-10
-  (float64) in every tested case, near-singular Jacobians and biased (off-centre) polytopes included
-  (tests/metrics/test_general_limits.py). The a-priori bound for the default set is
-  ``theta = 39.2 deg``, ``1/cos(theta) = 1.29``: what is guaranteed without the refinement.
+  relative to R for a flat P_acc, which is why rays are shot.) The refinement makes ``R_lp`` exact
+  when one of the local searches reaches the nearest facet: the foot point ``R a*`` of the nearest
+  facet lies in that facet, so the ray along its normal meets it there and ``rho = R``. It is a
+  local search, NOT a guarantee: a search can stop at a facet whose own foot point lies in it
+  (``rho(a) = h(a) > R``). Measured (float64, box limits, random 4-joint 8-tendon fingers, a fifth
+  of them with cond(J) = 1e3, half with a bias): with 16 starts and 2 rounds 1 case in 1,000 stopped
+  at a facet 0.2 % farther than the nearest (three facets within 0.2 % of each other); with 24
+  starts and 2 rounds none of 1,000 differed from the exact zonotope R by more than 1e-10
+  (tests/metrics/test_general_limits.py checks 1,000 box cases and general polytopes against an
+  enumeration oracle). The a-priori bound for the default set is ``theta = 32.0 deg``,
+  ``1/cos(theta) = 1.18``: what is guaranteed without the refinement.
 
 Infeasible inputs: a ray that misses P (the LP is certified infeasible) gives force 0 with
 ``hit = False`` and ``converged = True``; a ray LP that did not converge in the fixed iterations gives
@@ -87,8 +91,8 @@ from ftm_jax.geometry import lp as lpm
 from ftm_jax.metrics import dynamic, force
 
 #: Size of the default direction set of :func:`acceleration_radius_general` (Fibonacci sphere).
-RADIUS_DIRECTIONS = 16
-#: Extra rays shot along the best supporting normal found (see module doc).
+RADIUS_DIRECTIONS = 24
+#: Extra rounds of the local search, every ray restarted along its LP's supporting normal (module doc).
 RADIUS_REFINE = 2
 
 
@@ -456,16 +460,6 @@ def _fold(op, x):
   return out
 
 
-def _min_select(values, payload):
-  """Per batch element, the smallest of values (K, *batch) and payload (p, K, *batch) there."""
-  best, arg = values[0], payload[:, 0]
-  for i in range(1, values.shape[0]):
-    better = values[i] < best
-    best = jnp.where(better, values[i], best)
-    arg = jnp.where(better[None], payload[:, i], arg)
-  return best, arg
-
-
 def acceleration_radius_general_batched(jac, mass, coupling, limits: TendonPolytope, *, bias=None,
                                         directions=None, refine: int = RADIUS_REFINE,
                                         iterations: int = lpm.DEFAULT_ITERATIONS,
@@ -480,38 +474,39 @@ def acceleration_radius_general_batched(jac, mass, coupling, limits: TendonPolyt
   jm = dynamic.acceleration_map(jac, mass)  # (3, m, *batch)
   gen = linalg.matmul(jm, c)  # (3, n, *batch)
   offset = -linalg.matvec(jm, bias) if bias is not None else jnp.zeros((3,) + jac.shape[2:], dtype)
+  inf = jnp.asarray(jnp.inf, dtype)
 
-  def shoot(dirs):  # dirs (3, r, *batch) unit
+  def shoot(dirs):  # dirs (3, K, *batch) unit
     z, hit, conv, res, y, sol = _ray_solve(dirs, gen, offset, limits, iterations, tol)
     ny = _norm0(y)
-    yd = jnp.abs(linalg.sum_leading(y * dirs))
-    plane = jnp.where(ny > 0, z * yd / jnp.where(ny > 0, ny, 1.0), z)  # h(a)/|a| <= z
-    plane = jnp.minimum(plane, z)
-    sign = jnp.where(linalg.sum_leading(y * dirs) > 0, 1.0, -1.0)
-    normal = sign[None] * y / jnp.where(ny > 0, ny, 1.0)[None]  # unit a with a.u > 0
-    miss = sol.status == lpm.INFEASIBLE
-    return plane, z, normal, hit, conv, res, miss
+    yu = linalg.sum_leading(y * dirs)
+    safe = jnp.where(ny > 0, ny, 1.0)
+    plane = jnp.minimum(jnp.where(ny > 0, z * jnp.abs(yu) / safe, z), z)  # h(a)/|a| <= z
+    sign = jnp.where(yu > 0, 1.0, -1.0)
+    normal = sign[None] * y / safe[None]  # unit a with a.u > 0
+    normal = jnp.where((ny > 0)[None], normal, dirs)
+    return plane, z, normal, hit, conv, res, sol.status == lpm.INFEASIBLE
 
-  dirs = jnp.broadcast_to(u.T.reshape(u.T.shape + (1,) * nb), u.T.shape + jac.shape[2:])
-  plane, z, normal, hit, conv, res, miss = shoot(dirs)
-  inf = jnp.asarray(jnp.inf, dtype)
-  best, a = _min_select(jnp.where(hit, plane, inf), normal)  # the nearest supporting plane seen
-  ray_min = _fold(jnp.minimum, jnp.where(hit, z, inf))
-  all_conv = _fold(jnp.logical_and, conv)
-  any_miss = _fold(jnp.logical_or, miss)
-  worst = _fold(jnp.maximum, res)
-  for _ in range(refine):
-    # shoot along the normal of the nearest supporting plane: if it is the nearest facet's, the ray
-    # meets it at its foot point, ``rho = R`` up to second order in the normal's error
-    d1 = jnp.where(jnp.isfinite(best)[None], a, u[0].reshape((3,) + (1,) * nb))[:, None]
-    p1, z1, n1, h1, c1, r1, m1 = (v[:, 0] if v.ndim == nb + 2 else v[0] for v in shoot(d1))
-    newer = h1 & (p1 <= best)
-    best = jnp.where(newer, p1, best)
-    a = jnp.where(newer[None], n1, a)
-    ray_min = jnp.where(h1, jnp.minimum(ray_min, z1), ray_min)
-    all_conv = all_conv & c1
-    any_miss = any_miss | m1
-    worst = jnp.maximum(worst, r1)
+  def one_round(_, carry):
+    # every ray restarts along the unit normal of the supporting plane its last LP found (a local
+    # search from each of the K starts): a ray along the normal of the facet nearest the origin
+    # meets it at its foot point, ``rho = R``
+    dirs, ray_min, best, all_conv, any_miss, worst = carry
+    plane, z, normal, hit, conv, res, miss = shoot(dirs)
+    ray_min = jnp.minimum(ray_min, _fold(jnp.minimum, jnp.where(hit, z, inf)))
+    best = jnp.minimum(best, _fold(jnp.minimum, jnp.where(hit, plane, inf)))
+    all_conv = all_conv & _fold(jnp.logical_and, conv)
+    any_miss = any_miss | _fold(jnp.logical_or, miss)
+    worst = jnp.maximum(worst, _fold(jnp.maximum, res))
+    dirs = jnp.where(hit[None], normal, dirs)
+    return dirs, ray_min, best, all_conv, any_miss, worst
+
+  bshape = jac.shape[2:]
+  dirs = jnp.broadcast_to(u.T.reshape(u.T.shape + (1,) * nb), u.T.shape + bshape)
+  carry = (dirs, jnp.full(bshape, inf), jnp.full(bshape, inf), jnp.ones(bshape, bool),
+           jnp.zeros(bshape, bool), jnp.zeros(bshape, dtype))
+  _, ray_min, best, all_conv, any_miss, worst = jax.lax.fori_loop(0, 1 + int(refine), one_round,
+                                                                  carry)
   converged = all_conv | any_miss
   good = all_conv & ~any_miss & jnp.isfinite(ray_min)
   radius = jnp.where(good, jnp.maximum(ray_min, 0.0), 0.0)
@@ -534,7 +529,8 @@ def acceleration_radius_general(jac, mass, coupling, limits: TendonPolytope, *, 
     directions: (K, 3) unit ray directions surrounding the origin; default
       ``sphere_directions(RADIUS_DIRECTIONS)``. Its :func:`covering_angle` theta gives
       ``R <= R_lp <= R / cos(theta)``.
-    refine: extra rays, each along the normal of the nearest supporting plane found so far.
+    refine: extra rounds of K rays, each ray along the normal of the supporting plane its previous
+      LP found (see the module doc).
     iterations: fixed interior-point iterations per ray LP.
     tol: LP tolerance.
 
