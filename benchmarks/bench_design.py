@@ -30,7 +30,6 @@ Writes ``benchmarks/results/design-<device>-f32.json`` (refine, optimize) and ``
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np

@@ -17,7 +17,7 @@ Cases (all in this process, one after the other; compile time reported apart, ``
   of the same method, not an exact-R oracle). HiGHS is timed on ``--highs-sample`` configurations
   and scaled to the batch (stated in the JSON as ``scaled_from``).
 
-Run: ``python -m benchmarks.bench_lp --batch 4096 --x64`` (JSON to
+Run: ``python -m benchmarks lp --batch 4096`` (float64 by default; JSON to
 ``benchmarks/results/lp-cpu-<dtype>.json``).
 """
 
@@ -60,14 +60,17 @@ def _highs_case(jac, mass, c, lo, hi, dirs, cons, rays):
             b_ub=b_ub, bounds=bounds, method="highs")
 
 
-def main(argv=None):
-  ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  ap.add_argument("--batch", type=int, default=4096)
-  ap.add_argument("--highs-sample", type=int, default=16)
-  ap.add_argument("--repeats", type=int, default=3)
-  ap.add_argument("--seed", type=int, default=0)
-  ap.add_argument("--x64", action="store_true")
-  args = ap.parse_args(argv)
+def add_arguments(p) -> None:
+  p.add_argument("--batch", type=int, default=None, help="configurations (4096; 256 with --quick)")
+  p.add_argument("--highs-sample", type=int, default=16,
+                 help="configurations timed with HiGHS, scaled to the batch")
+  p.add_argument("--dtype", choices=("f32", "f64"), default="f64")
+
+
+def main(args) -> list:
+  args.batch = args.batch or (256 if getattr(args, "quick", False) else 4096)
+  args.repeats = args.repeats or (1 if getattr(args, "quick", False) else 3)
+  args.x64 = args.dtype == "f64"
   import jax
   jax.config.update("jax_enable_x64", bool(args.x64))
   import jax.numpy as jnp
@@ -142,7 +145,13 @@ def main(argv=None):
              "cases": cases, "agreement": agree}
   path = common.write_result(NAME, "cpu", common.dtype_tag(args.x64), payload)
   print("wrote", path)
+  return [path]
 
 
 if __name__ == "__main__":
-  main()
+  _parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  _parser.add_argument("--repeats", type=int, default=None)
+  _parser.add_argument("--seed", type=int, default=0)
+  _parser.add_argument("--quick", action="store_true")
+  add_arguments(_parser)
+  main(_parser.parse_args())

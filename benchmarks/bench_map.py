@@ -14,6 +14,12 @@ Cases (each in a fresh subprocess, which also gives its peak memory):
   ``human.acceleration_polytope`` for the DMI radius, JLI in numpy. Timed on a sample of hand
   configurations and scaled linearly to the candidate count of the ftm_jax case (stated in the
   result as ``projected``): per-voxel selection is not included, which favours the baseline.
+  ``--no-baselines`` skips it (e.g. on a GPU machine, against the CPU results).
+* ``stages`` (``--stages``): where the time of a sample map goes. Candidate generation, MJX
+  kinematics (tips, Jacobians, mass matrices), metrics (``assess_batch``) and per-voxel selection
+  (``voxel_index`` + ``update_state``) of one chunk, each jitted and timed alone, and scaled by the
+  number of chunks of the first whole-hand case; separately jitted stages write their intermediates to
+  memory, which the fused map program need not, so the sum is an upper estimate.
 """
 
 from __future__ import annotations
@@ -87,7 +93,7 @@ def _baseline_case(case: dict) -> dict:
 
   hand = load_hand("shadow")
   m, d = hand.mj_model, mujoco.MjData(hand.mj_model)
-  rot, org = hand.frame_rotation, hand.frame_origin
+  rot = hand.frame_rotation
   rng = np.random.default_rng(case["seed"])
   fingers = list(hand.fingers)
   specs = {n: hand.fingers[n].spec for n in fingers}
@@ -133,7 +139,84 @@ def _baseline_case(case: dict) -> dict:
           "_memory": common.memory_snapshot()}
 
 
+def _stages_case(case: dict) -> dict:
+  import jax
+  from ftm_jax.hand.kinematics import kinematics_from_qpos
+  from ftm_jax.hand.model import load_hand
+  from ftm_jax.maps import build as mb
+  from ftm_jax.maps import sampling
+  from ftm_jax.metrics import composite
+
+  hand = load_hand("shadow")
+  names = mb.resolve_fingers(hand, None if case["fingers"] == "all" else case["fingers"])
+  prob = mb._problem(hand, names)
+  k_bounds, k_run = jax.random.split(jax.random.key(case["seed"]))
+  bounds = mb.workspace_bounds(hand, names, samples=1 << 16, key=k_bounds)
+  grids = tuple(mb.make_grid(*bounds[n], case["voxel_size"]) for n in names)
+  specs = tuple(hand.finger(n).spec for n in names)
+  mx = hand.mjx_model
+  dtype = mx.body_pos.dtype
+  chunk = case["chunk"]
+  dim = sum(prob.dims)
+
+  @jax.jit
+  def gen(specs, key):
+    u = sampling.rd_points(key, chunk, chunk, dim, dtype)
+    return tuple(jax.vmap(sampling.configurations, in_axes=(0, None, None))(p, s.q_min, s.q_max)
+                 for p, s in zip(mb._split(u, prob.dims), specs))
+
+  @jax.jit
+  def kin(mx, qs):
+    def one(*q):
+      return kinematics_from_qpos(mx, mb._qpos(hand, prob, mx, q), prob.index,
+                                  hand.frame_rotation, hand.frame_origin, mass=True)
+    return tuple((k.tip, k.jac, k.mass) for k in jax.vmap(one)(*qs))
+
+  @jax.jit
+  def metrics(specs, qs, kins):
+    return tuple(composite.assess_batch(s, jac, mass, q)
+                 for s, q, (_, jac, mass) in zip(specs, qs, kins))
+
+  @jax.jit
+  def select(states, qs, kins, assessed):
+    out = []
+    for st, g, q, (tip, _, _), a in zip(states, grids, qs, kins, assessed):
+      flat, inside = mb.voxel_index(g, tip)
+      out.append(mb.update_state(st, flat, inside, q, a))
+    return tuple(out)
+
+  states = tuple(mb.init_state(g, m, np.shape(s.directions)[0], dtype)
+                 for g, m, s in zip(grids, prob.dims, specs))
+  rep = dict(repeats=case["repeats"], min_repeats=3, max_seconds=5.0)
+  t_gen = common.time_call(lambda: gen(specs, k_run), **rep)
+  qs = t_gen.pop("result")
+  t_kin = common.time_call(lambda: kin(mx, qs), **rep)
+  kins = t_kin.pop("result")
+  t_met = common.time_call(lambda: metrics(specs, qs, kins), **rep)
+  assessed = t_met.pop("result")
+  t_sel = common.time_call(lambda: select(states, qs, kins, assessed), **rep)
+  t_sel.pop("result")
+  memory = common.memory_snapshot()
+  n_chunks = -(-case["candidates"] // chunk)
+  stages = {}
+  for label, t in (("candidates", t_gen), ("kinematics", t_kin), ("metrics", t_met),
+                   ("selection", t_sel)):
+    stages[label] = {"per_chunk_median_s": t["median_s"], "per_chunk_min_s": t["min_s"],
+                     "compile_s": t["compile_s"], "scaled_to_candidates_s": t["median_s"] * n_chunks}
+  total = sum(v["scaled_to_candidates_s"] for v in stages.values())
+  for v in stages.values():
+    v["share"] = v["scaled_to_candidates_s"] / total if total > 0 else None
+  return {"fingers": list(names), "chunk": chunk, "candidates": case["candidates"],
+          "n_chunks": n_chunks, "grid_voxels": {n: g.size for n, g in zip(names, grids)},
+          "stages": stages, "sum_scaled_s": total,
+          "note": "each stage jitted and timed alone on one chunk of whole-hand candidates, times "
+                  "the number of chunks; intermediates go through memory between stages",
+          "_memory": memory}
+
+
 def run_case(case: dict) -> dict:
+  if case["kind"] == "stages":
+    return _stages_case(case)
   return _ftm_case(case) if case["kind"] == "ftm_jax" else _baseline_case(case)
 
 
@@ -145,6 +228,9 @@ def add_arguments(p) -> None:
   p.add_argument("--voxel-size", type=float)
   p.add_argument("--baseline-sample", type=int)
   p.add_argument("--chunk", type=int)
+  p.add_argument("--no-baselines", action="store_true", help="skip the mujoco+pycapacity baseline")
+  p.add_argument("--stages", action="store_true",
+                 help="also time the stages of the first whole-hand case one chunk at a time")
 
 
 def main(args) -> list:
@@ -164,11 +250,19 @@ def main(args) -> list:
     fl = "all" if p["ik_fingers"] == ["all"] else p["ik_fingers"]
     cases.append(dict(kind="ftm_jax", fingers=fl, method="ik", candidates=p["ik_seeds"],
                       label=f"{fl} ik seeds={p['ik_seeds']}", **base))
+  if getattr(args, "stages", False):
+    cases.append(dict(kind="stages", fingers="all", candidates=(p["candidates"] or [1 << 22])[0],
+                      label="whole hand stages", **base))
   results = common.run_cases(MODULE, cases, x64=False, isolate=not args.quick, timeout_s=3000)
-  baseline = common.run_cases(MODULE, [dict(kind="baseline", n=p["baseline_sample"],
-                                             seed=args.seed, label="mujoco+pycapacity")],
-                              x64=True, isolate=True)
-  everything = results + baseline
+  stage_results = [r for r in results if r["case"]["kind"] == "stages"]
+  results = [r for r in results if r["case"]["kind"] != "stages"]
+  if getattr(args, "no_baselines", False):
+    baseline = [{"case": {"kind": "baseline"}, "error": "skipped (--no-baselines)"}]
+  else:
+    baseline = common.run_cases(MODULE, [dict(kind="baseline", n=p["baseline_sample"],
+                                               seed=args.seed, label="mujoco+pycapacity")],
+                                x64=True, isolate=True)
+  everything = results + baseline + stage_results
   device = common.device_tag(args, everything)
   b = baseline[0]
   entries = []
@@ -178,6 +272,7 @@ def main(args) -> list:
       projected = b["seconds_per_finger_candidate"] * r["finger_candidates_evaluated"]
       e["baseline_projected_s"] = projected
       e["speedup_vs_mujoco_pycapacity"] = projected / r["run_s"]["median"]
+    if "error" not in r:
       mem = r.get("memory", {})
       e["peak_memory_bytes"] = mem.get("device_peak_bytes") or mem.get("host_peak_rss_bytes")
     entries.append(e)
@@ -191,6 +286,20 @@ def main(args) -> list:
       "goal": "whole-hand 2 mm map under 10 s on the 2-core CPU after compilation, under 0.5 s "
               "on an H100, at least 1000x the pycapacity pipeline",
   })
+  if stage_results:
+    payload["stages"] = stage_results
+  checks = []
+  for e in entries:
+    if "error" in e or e["case"].get("fingers") != "all" or e["case"].get("method") != "sample":
+      continue
+    limit = 0.5 if payload.get("jax_backend") == "gpu" else 10.0
+    checks.append({"label": e["label"], "run_s_median": e["run_s"]["median"], "limit_s": limit,
+                   "candidates_per_reachable_voxel": e["candidates_per_reachable_voxel"],
+                   "met": e["run_s"]["median"] < limit and
+                          e["candidates_per_reachable_voxel"] >= 64,
+                   "ratio_to_limit": e["run_s"]["median"] / limit})
+  if checks:
+    payload["goal_check"] = checks
   path = common.write_result(NAME, device, "f32", payload)
   for e in entries:
     if "error" in e:
@@ -201,4 +310,11 @@ def main(args) -> list:
           f"{e['candidates_per_reachable_voxel']:.1f} cand/voxel, "
           f"x{e.get('speedup_vs_mujoco_pycapacity', float('nan')):.0f} vs baseline, "
           f"peak {(e.get('peak_memory_bytes') or 0) / 2**20:.0f} MiB")
+  for r in stage_results:
+    if "error" in r:
+      print(f"  stages: ERROR {r['error'][:300]}")
+      continue
+    print("  stages (scaled): " + ", ".join(
+        f"{k} {v['scaled_to_candidates_s']:.3f} s ({100 * (v['share'] or 0):.0f}%)"
+        for k, v in r["stages"].items()))
   return [path]

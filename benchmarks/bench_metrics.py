@@ -24,7 +24,13 @@ Float32 cases run with ``JAX_ENABLE_X64=0``, float64 ones in subprocesses with `
 the baselines are NumPy/SciPy float64 and are measured once per run and compared with both.
 
 FLOPs per configuration are counted from the code (:func:`flop_model`); XLA's own ``cost_analysis``
-of the vmapped program is recorded beside it as a cross-check.
+of the vmapped program is recorded beside it as a cross-check (for the chunked cases: of one chunk's
+program). On an accelerator listed in :data:`DEVICE_PEAKS` each case also records the fraction of the
+device's peak FLOP rate and memory bandwidth it reaches (``achieved_fraction``).
+
+``--max-generated N`` (off by default) generates only the first N configurations with
+:func:`make_inputs` and tiles them on the device up to the batch size, so that batches of 1e8 need no
+host-side generation of 1e8 random configurations; the kernel has no data-dependent control flow.
 """
 
 from __future__ import annotations
@@ -149,9 +155,74 @@ def flop_model(m: int = 4, n: int = 8, r: int = 9, itemsize: int = 4) -> dict:
   }
 
 
+#: Peak rates of accelerators, matched on a substring of JAX's ``device_kind`` (first match wins), for
+#: ``achieved_fraction``. H100 SXM5 (``device_kind`` 'NVIDIA H100 80GB HBM3'): 67 TFLOP/s fp32
+#: (non-tensor) and 3.35 TB/s HBM3 from NVIDIA's data sheet; about 3.0 TB/s measured device-to-device
+#: copy on the lent machines. H200: same fp32 rate, 4.8 TB/s HBM3e.
+DEVICE_PEAKS = (
+    ("H100 80GB HBM3", {"fp32_flop_per_s": 67e12, "hbm_bytes_per_s": 3.35e12,
+                        "copy_bytes_per_s": 3.0e12,
+                        "source": "NVIDIA H100 SXM5 data sheet (fp32 non-tensor, HBM3); copy: "
+                                  "measured device-to-device copy on the lent H100s"}),
+    ("H200", {"fp32_flop_per_s": 67e12, "hbm_bytes_per_s": 4.8e12,
+              "source": "NVIDIA H200 SXM data sheet (fp32 non-tensor, HBM3e)"}),
+)
+
+
+def device_peaks(worker_result: dict) -> dict | None:
+  """Peak rates (:data:`DEVICE_PEAKS`) of the first non-CPU device of a worker's result, or None."""
+  devs = (worker_result.get("jax") or {}).get("devices") or []
+  kinds = [d.get("device_kind", "") for d in devs if d.get("platform") not in ("cpu", None)]
+  for kind in kinds[:1]:
+    for pattern, peaks in DEVICE_PEAKS:
+      if pattern.lower() in kind.lower():
+        return {"device_kind": kind, **peaks}
+  return None
+
+
+def achieved_fraction(entry: dict, flops: dict | None, peaks: dict | None) -> dict | None:
+  """FLOP rate and memory traffic a case reaches, as fractions of the device's peaks.
+
+  Counts per configuration: ``xla_*`` from XLA's HloCostAnalysis of the compiled program
+  (``jax.jit(f).lower(*args).compile().cost_analysis()``: 'flops' and 'bytes accessed' divided by
+  the batch, see :func:`_cost_analysis`), ``model_*`` from :func:`flop_model` (arithmetic FLOPs and
+  compulsory I/O bytes, counted from the code). Each is multiplied by the measured configurations/s.
+  """
+  thr = entry.get("throughput_items_per_s")
+  if not peaks or not thr:
+    return None
+  out: dict = {"peaks": peaks, "configs_per_s": thr}
+  ca = entry.get("xla_cost_analysis") or {}
+  pf, pb, pc = peaks["fp32_flop_per_s"], peaks["hbm_bytes_per_s"], peaks.get("copy_bytes_per_s")
+  if "flops_per_config" in ca:
+    out["xla_flop_per_s"] = ca["flops_per_config"] * thr
+    out["xla_flops_fraction_of_fp32_peak"] = out["xla_flop_per_s"] / pf
+  if "bytes_accessed_per_config" in ca:
+    out["xla_bytes_per_s"] = ca["bytes_accessed_per_config"] * thr
+    out["xla_bytes_fraction_of_hbm_peak"] = out["xla_bytes_per_s"] / pb
+    if pc:
+      out["xla_bytes_fraction_of_measured_copy"] = out["xla_bytes_per_s"] / pc
+  if flops and entry.get("name", "").startswith("ftm_jax/"):
+    out["model_flop_per_s"] = flops["flops_per_config"] * thr
+    out["model_flops_fraction_of_fp32_peak"] = out["model_flop_per_s"] / pf
+    out["model_bytes_per_s"] = flops["bytes_per_config"] * thr
+    out["model_bytes_fraction_of_hbm_peak"] = out["model_bytes_per_s"] / pb
+    out["configs_per_s_bound_fp32_model_flops"] = pf / flops["flops_per_config"]
+    out["configs_per_s_bound_hbm_model_bytes"] = pb / flops["bytes_per_config"]
+  if "flops_per_config" in ca:
+    out["configs_per_s_bound_fp32_xla_flops"] = pf / ca["flops_per_config"]
+  if "bytes_accessed_per_config" in ca:
+    out["configs_per_s_bound_hbm_xla_bytes"] = pb / ca["bytes_accessed_per_config"]
+  out["note"] = ("fractions = per-configuration counts x measured configurations/s / device peak; "
+                 "xla_*: XLA cost analysis of the compiled program (every elementwise op a flop, "
+                 "every fusion operand/result bytes), model_*: flop_model (arithmetic only, "
+                 "compulsory I/O only)")
+  return out
+
+
 # ------------------------------------------------------------------------------------------- cases
 
-def _cost_analysis(compiled, n):
+def _cost_analysis(compiled, n, scope: str | None = None):
   try:
     ca = compiled.cost_analysis()
   except Exception as e:  # not every backend gives one
@@ -166,6 +237,8 @@ def _cost_analysis(compiled, n):
   out["note"] = ("XLA HloCostAnalysis of the whole-batch program divided by the batch size; it "
                  "counts every elementwise op (selects, compares, converts) as a flop and every "
                  "operand read as bytes, so it exceeds the arithmetic count of flop_model")
+  if scope:
+    out["scope"] = scope
   return out
 
 
@@ -237,8 +310,12 @@ def _ftm_case(case: dict) -> dict:
   fdt = jnp.float64 if dtype == "f64" else jnp.float32
   spec = finger_spec()
   n = case["n"]
-  jac, mass, q = make_inputs(n, case["seed"])
+  gen = min(n, case.get("max_generated") or n)
+  jac, mass, q = make_inputs(gen, case["seed"])
   args = tuple(jax.device_put(jnp.asarray(x, fdt)) for x in (jac, mass, q))
+  if gen < n:  # tile the generated block on the device up to n (--max-generated)
+    reps = -(-n // gen)
+    args = tuple(jnp.tile(x, (reps,) + (1,) * (x.ndim - 1))[:n] for x in args)
   jax.block_until_ready(args)
   del jac, mass, q
 
@@ -270,6 +347,14 @@ def _ftm_case(case: dict) -> dict:
   res["checks"]["spot"] = _spot_check(case, args, out)
   if not case.get("chunk") and case["fn"] == "assess" and case.get("cost_analysis", True):
     res["xla_cost_analysis"] = _cost_analysis(fn.lower(*args).compile(), n)
+  elif case.get("chunk") and case["fn"] == "assess" and case.get("cost_analysis", True):
+    c = min(n, case["chunk"])  # the lax.map body: one chunk's program, divided by the chunk
+    res["xla_cost_analysis"] = _cost_analysis(
+        jax.jit(batch_fn).lower(*(x[:c] for x in args)).compile(), c,
+        scope=f"one chunk of {c} configurations compiled alone (the lax.map body)")
+  if gen < n:
+    res["inputs_generated"] = {"generated": gen, "tiled_to": n,
+                               "note": "make_inputs(generated, seed) tiled on the device"}
   res["_memory"] = memory
   return res
 
@@ -443,6 +528,9 @@ def add_arguments(p) -> None:
   p.add_argument("--pycapacity-sample", type=int, help="configurations timed with pycapacity")
   p.add_argument("--highs-sample", type=int, help="configurations timed with HiGHS")
   p.add_argument("--no-baselines", action="store_true", help="skip pycapacity and HiGHS")
+  p.add_argument("--max-generated", type=int, default=None,
+                 help="generate at most this many configurations on the host and tile them on the "
+                      "device up to each batch size (default: generate every configuration)")
 
 
 PLAN_KEYS = ("sizes", "batch_sizes", "vmap_chunked_sizes", "batch_chunked_sizes", "fi_sizes",
@@ -459,12 +547,15 @@ def plan(args) -> dict:
   base["quick"] = bool(args.quick)
   base["seed"] = args.seed
   base["dtypes"] = ["f32", "f64"] if args.dtype == "both" else [args.dtype]
+  base["max_generated"] = getattr(args, "max_generated", None)
   return base
 
 
 def _cases(p: dict, dtype: str) -> list[dict]:
   rep = dict(repeats=p["repeats"], min_repeats=min(3, p["repeats"]), max_seconds=p["max_seconds"],
              seed=p["seed"], cost_analysis=not p["quick"], dtype=dtype)
+  if p.get("max_generated"):
+    rep["max_generated"] = p["max_generated"]
   out = []
   for key, api, fn, chunk in (("sizes", "vmap", "assess", None),
                               ("batch_sizes", "batch", "assess", None),
@@ -540,6 +631,9 @@ def _entry(r: dict, flops: dict | None) -> dict:
   if flops and c["kind"] == "ftm_jax" and c["fn"] == "assess" and e.get("throughput_items_per_s"):
     e["achieved_flop_per_s"] = flops["flops_per_config"] * e["throughput_items_per_s"]
     e["achieved_bytes_per_s"] = flops["bytes_per_config"] * e["throughput_items_per_s"]
+  frac = achieved_fraction(e, flops, device_peaks(r)) if c["kind"] == "ftm_jax" else None
+  if frac:
+    e["achieved_fraction"] = frac
   return e
 
 
@@ -599,9 +693,16 @@ def main(args) -> list:
       headline["goal"] = "ftm_jax >= 1000x pycapacity on the 2-core CPU"
       if "speedup_vs_pycapacity" in headline:
         headline["goal_met"] = headline["speedup_vs_pycapacity"] >= 1000
+      if best.get("achieved_fraction"):  # an accelerator with known peaks
+        headline["accelerator_goal"] = ">= 1e8 configurations/s (f32) on the accelerator"
+        headline["accelerator_goal_met"] = best["throughput_items_per_s"] >= 1e8
+        headline["accelerator_goal_ratio"] = best["throughput_items_per_s"] / 1e8
+        headline["achieved_fraction"] = {
+            k: v for k, v in best["achieved_fraction"].items() if k not in ("peaks", "note")}
     payload = common.header(NAME, args, everything, started, load0)
     payload.update({
-        "sizes": {k: p[k] for k in ("quick", "chunk", "seed") + PLAN_KEYS},
+        "sizes": {**{k: p[k] for k in ("quick", "chunk", "seed") + PLAN_KEYS},
+                  **({"max_generated": p["max_generated"]} if p.get("max_generated") else {})},
         "workload": {
             "finger": "paper index finger: presets.paper_finger_spec('index', q_min, q_max)",
             "q_min": Q_MIN, "q_max": Q_MAX,

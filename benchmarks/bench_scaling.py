@@ -10,7 +10,6 @@ saturate once a chunk fills the machine. Writes JSON and a PNG plot to ``benchma
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 

@@ -62,7 +62,7 @@ def _jacobians(hand, qs):
   f = hand.finger(FINGER)
   m, d = hand.mj_model, mujoco.MjData(hand.mj_model)
   jacp = np.zeros((3, m.nv))
-  rot, org = np.asarray(hand.frame_rotation), np.asarray(hand.frame_origin)
+  rot = np.asarray(hand.frame_rotation)
   out = np.zeros((len(qs), 3, f.num_joints))
   for k, q in enumerate(qs):
     d.qpos[:] = hand.qpos0

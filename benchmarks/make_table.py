@@ -100,13 +100,56 @@ def _ratios(case: dict, comps: list[dict]) -> str:
   return "; ".join(f"{k} {_ratio(v)}" for k, v in own)
 
 
+def _throughput(doc: dict, case: dict) -> str:
+  """Throughput with its unit, from whichever field the sub-benchmark records."""
+  if case.get("throughput_items_per_s") is not None:
+    return _si(case["throughput_items_per_s"], _unit(doc, case))
+  if case.get("throughput_finger_candidates_per_s") is not None:
+    return _si(case["throughput_finger_candidates_per_s"], "finger-candidates/s")
+  if case.get("candidates_per_s") is not None:
+    return _si(case["candidates_per_s"], "candidates/s")
+  if case.get("seconds_per_finger_candidate"):
+    return _si(1.0 / case["seconds_per_finger_candidate"], "finger-candidates/s")
+  return "-"
+
+
+def _cases(doc: dict) -> list[dict]:
+  """The rows of one result file, for the layouts the sub-benchmarks write."""
+  raw = doc.get("cases", [])
+  bench = doc.get("benchmark")
+  if isinstance(raw, dict):  # lp: {"exact/box": {...}, "lp/box": {...}, "highs/box": {...}}
+    out = []
+    for key, c in raw.items():
+      kind, limits = key.split("/", 1)
+      name = f"highs-{limits}" if kind == "highs" else f"ftm_jax/{kind}-{limits}"
+      row = dict(c, name=name, n=c.get("items"), items_unit="configurations")
+      ref = raw.get(f"highs/{limits}", {}).get("throughput_items_per_s")
+      if kind != "highs" and ref:
+        row["speedup_vs_highs"] = c["throughput_items_per_s"] / ref
+      out.append(row)
+    return out
+  cases = [c for c in raw if isinstance(c, dict)]
+  if bench == "scaling":
+    fingers = "+".join((cases[0].get("case") or {}).get("fingers", []) or ["?"]) if cases else "?"
+    cases = [dict(c, name=f"ftm_jax/map {fingers}") for c in cases]
+  if bench == "grasp" and isinstance(doc.get("headline"), dict):
+    h = doc["headline"]
+    cases = [dict(name="ftm_jax/adam to PSO's best", n=h.get("seeds"),
+                  time_s={"median": h.get("median_time_to_pso_best_s")},
+                  speedup_vs_pso=(h["median_pso_time_s"] / h["median_time_to_pso_best_s"])
+                  if h.get("median_time_to_pso_best_s") else None),
+             dict(name="pso", n=h.get("seeds"), time_s={"median": h.get("median_pso_time_s")},
+                  row_dtype=doc.get("dtype"))]
+  return cases
+
+
 def rows(docs: list[tuple[Path, dict]]) -> list[list[str]]:
   out = []
   seen_baselines = set()
   for _, doc in docs:
     comps = doc.get("comparisons", [])
     date = (doc.get("date") or "")[:10]
-    cases = [c for c in doc.get("cases", []) if isinstance(c, dict)]
+    cases = _cases(doc)
     if isinstance(doc.get("baseline"), dict) and doc["baseline"].get("name"):
       cases.append(doc["baseline"])
     for case in cases:
@@ -118,8 +161,8 @@ def rows(docs: list[tuple[Path, dict]]) -> list[list[str]]:
         if key in seen_baselines:
           continue
         seen_baselines.add(key)
-      dtype = (doc.get("baselines_dtype", "f64").split()[0] if is_baseline
-               else doc.get("dtype", "-"))
+      dtype = case.get("row_dtype") or (doc.get("baselines_dtype", "f64").split()[0] if is_baseline
+                                        else doc.get("dtype", "-"))
       if "error" in case:
         out.append([doc.get("benchmark", "?"), name, _n(case), _machine(doc), dtype, "error", "-",
                      "-", "-", date])
@@ -127,7 +170,7 @@ def rows(docs: list[tuple[Path, dict]]) -> list[list[str]]:
       ratio = _ratios(case, comps) or ("(baseline)" if is_baseline else "-")
       out.append([
           str(doc.get("benchmark", "?")), name, _n(case), _machine(doc), str(dtype),
-          _time(_median(case)), _si(case.get("throughput_items_per_s"), _unit(doc, case)),
+          _time(_median(case)), _throughput(doc, case),
           _bytes(case.get("peak_memory_bytes")), ratio, date,
       ])
   return out

@@ -29,5 +29,5 @@ __all__ = [
     "design_hand", "design_spec", "grid_of", "initial_design", "link_bodies", "nullspace_basis",
     "optimize_design", "points_objective", "project", "refine_maps", "refinement_gain",
     "renormalised_ftm", "resolve_objective", "score_map", "score_program", "sign_pattern",
-    "within_bounds",
+    "within_bounds", "workspace_objective",
 ]

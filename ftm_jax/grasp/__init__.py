@@ -7,7 +7,8 @@
 * :mod:`ftm_jax.grasp.pso`: :func:`pso_grasp`, the paper's particle swarm on the same footing;
 * :mod:`ftm_jax.grasp.verify`: :func:`verify_grasp`, IK to the exact contacts and the metrics
   computed directly, beside the map's interpolated values;
-* :mod:`ftm_jax.grasp.figure`: :func:`grasp_figure` (matplotlib; imported on demand).
+The picture of an answer is :func:`ftm_jax.io.grasp_figure.grasp_figure` (matplotlib), the command
+line ``ftm-jax grasp`` is :mod:`ftm_jax.cli.grasp`.
 
 References:
   Li et al. 2024, Sec. V, Fig. 7.

@@ -21,7 +21,6 @@ References:
 from __future__ import annotations
 
 import chex
-import jax
 import jax.numpy as jnp
 
 from ftm_jax.geometry import linalg

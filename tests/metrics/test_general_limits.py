@@ -235,6 +235,7 @@ def test_general_ray_lengths_equal_highs(general):
   """The ray LP behind R, along arbitrary directions, against HiGHS."""
   jac, mass, c, lo, hi, _, bias = general["data"]
   rng = np.random.default_rng(5)
+  solve = jax.jit(lambda *a: g._ray_solve(*a, 30, None)[:3])  # one compile for the three cases
   with jax.enable_x64(True):
     for k in range(3):
       jm = np.linalg.solve(mass[k], jac[k].T).T
@@ -242,8 +243,7 @@ def test_general_ray_lengths_equal_highs(general):
       u = o.unit_vectors(rng, 6)
       lim = g.TendonPolytope(*(jnp.asarray(v) for v in (general["a"][k], general["b"][k], lo[k],
                                                        hi[k])))
-      z, hit, conv, _, _, _ = g._ray_solve(jnp.asarray(u.T), jnp.asarray(gen), jnp.asarray(off),
-                                           lim, 30, None)
+      z, hit, conv = solve(jnp.asarray(u.T), jnp.asarray(gen), jnp.asarray(off), lim)
       maps = [np.concatenate([v[:, None], -gen], axis=1) for v in u]
       ref = _highs_rays(maps, [off] * 6, lo[k], hi[k], general["a"][k], general["b"][k])
       assert np.asarray(conv).all()
@@ -276,14 +276,18 @@ def test_non_convergence_is_flagged_not_a_wrong_number(general):
 
 
 def test_runtime_infeasible_is_flagged():
-  """A bias far outside C F (the finger cannot hold it), box limits: the rays that miss are
-  certified misses (converged, value 0, as the exact path's hit flags say) and R = 0, converged."""
-  jac, mass, c, lo, hi, d, _ = (v[:2] for v in _fingers(np.random.default_rng(10), 2))
+  """A bias far outside C F (the finger cannot hold it), box limits (extra rows that never bind):
+  the rays that miss are certified misses (converged, value 0, as the exact path's hit flags say)
+  and R = 0, converged."""
+  count = 24  # the shapes of the ``general`` fixture: its compiled program is reused
+  rng = np.random.default_rng(10)
+  jac, mass, c, lo, hi, d, _ = _fingers(rng, count)
+  a, b = _rows(rng, count)
   with jax.enable_x64(True):
-    bias = np.tile([50.0, 0.0, 0.0, 0.0], (2, 1))  # 50 N m >> |C| f_max
+    bias = np.tile([50.0, 0.0, 0.0, 0.0], (count, 1))  # 50 N m >> |C| f_max
     args = [jnp.asarray(v) for v in (jac, mass, c, lo, hi, d, bias)]
-    empty = (jnp.zeros((2, 0, N_T)), jnp.zeros((2, 0)))
-    pp, pe, ra = jax.tree.map(np.asarray, LP(*args, *empty))
+    slack = (jnp.asarray(a), jnp.asarray(b + 1e6))  # rows that never bind: the box polytope
+    pp, pe, ra = jax.tree.map(np.asarray, LP(*args, *slack))
     _, hp, _, he, r = jax.tree.map(np.asarray, jax.jit(jax.vmap(_exact_metrics))(*args))
   for sol, hit in ((pp, hp), (pe, he)):
     assert sol.converged.all()

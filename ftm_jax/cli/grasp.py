@@ -168,9 +168,9 @@ def run(args) -> int:
     summary["pso"] = {"objective": pso.objective, "feasible": pso.feasible, "info": pso.info}
   (out / "grasp.json").write_text(json.dumps(summary, indent=2, default=float))
   if not args.no_plot:
-    from ftm_jax.grasp.figure import grasp_figure
+    from ftm_jax.io.grasp_figure import grasp_figure
     grasp_figure(hand, maps, problem, res, out / "grasp.png", q={n: c.q for n, c in
                                                                   ver.fingers.items()})
-  print(f"wrote grasp.json" + ("" if args.no_plot else ", grasp.png")
+  print("wrote grasp.json" + ("" if args.no_plot else ", grasp.png")
         + (", maps/" if built else "") + f" to {out}/")
   return 0

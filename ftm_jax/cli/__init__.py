@@ -115,7 +115,7 @@ def cmd_plot(args) -> int:
 
 
 def cmd_grasp(args) -> int:
-  from ftm_jax.grasp.command import run
+  from ftm_jax.cli.grasp import run
   return run(args)
 
 
@@ -124,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
                               "tendon-driven hands (Li et al., RA-L 2024).")
   sub = p.add_subparsers(dest="command", required=True)
 
-  from ftm_jax.grasp.command import add_arguments as grasp_arguments
+  from ftm_jax.cli.grasp import add_arguments as grasp_arguments
   gr = sub.add_parser("grasp", help="object pose and finger assignment maximising the product of "
                       "FtM (paper Sec. V, eqs. 32-33) by gradient search")
   grasp_arguments(gr)
@@ -173,8 +173,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_pose(args) -> int:
-  from ftm_jax.maps.pose import run_cli
-  return run_cli(args)
+  from ftm_jax.cli.pose import run
+  return run(args)
 
 
 def main(argv=None) -> int:

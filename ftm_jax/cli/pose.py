@@ -1,0 +1,66 @@
+"""``ftm-jax pose MAP X Y Z [--hand SPEC] [--iterations N] [--json]``: the refined best pose of a saved
+finger map for a fingertip target (:func:`ftm_jax.maps.pose.best_pose`); the arguments are declared
+in :mod:`ftm_jax.cli`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ftm_jax.errors import FtmError
+from ftm_jax.maps.pose import TOLERANCE, PoseResult, best_pose
+
+
+def _hand_for(ftm_map, source: Path, override):
+  from ftm_jax.hand.model import BUNDLED, load_hand
+  if override:
+    return load_hand(override)
+  meta = ftm_map.metadata or {}
+  path = meta.get("hand_source")
+  if path and Path(path).is_file():
+    return load_hand(Path(path))
+  name = meta.get("hand")
+  if name in BUNDLED:
+    return load_hand(name)
+  raise FtmError(f"cannot find the hand the map was made from (hand_source {path!r} does not "
+                 f"exist, hand {name!r} is not bundled); pass --hand SPEC", source=source,
+                 field="hand_source")
+
+
+def run(args) -> int:
+  """``ftm-jax pose MAP X Y Z``: print the refined best pose and its metrics."""
+  from ftm_jax.maps.ftm_map import load_map
+  src = Path(args.map)
+  ftm_map = load_map(src)
+  hand = _hand_for(ftm_map, src, args.hand)
+  if args.iterations < 0:
+    raise FtmError(f"must be >= 0, got {args.iterations}", field="--iterations")
+  res = best_pose(ftm_map, hand, np.asarray(args.xyz), iterations=args.iterations)
+  res = PoseResult(*(np.asarray(x) for x in res))
+  target = [float(x) for x in args.xyz]
+  doc = {"finger": ftm_map.finger, "target_m": target, "reachable": bool(res.reachable),
+         "converged": bool(res.converged), "voxel": [int(v) for v in res.voxel],
+         "joints": list(ftm_map.joint_names), "q_rad": [float(v) for v in res.q],
+         "stored_q_rad": [float(v) for v in res.stored_q], "tip_m": [float(v) for v in res.tip],
+         "tip_error_m": float(res.tip_error), "fi_N": float(res.fi), "dmi": float(res.dmi),
+         "jli": float(res.jli), "ftm_N": float(res.ftm), "radius_m_s2": float(res.radius),
+         "steps": int(res.steps), "hand": hand.name}
+  if args.json:
+    print(json.dumps(doc, indent=2))
+    return 0
+  print(f"finger {ftm_map.finger} of hand '{hand.name}', target "
+        f"({target[0]:.4f}, {target[1]:.4f}, {target[2]:.4f}) m")
+  if not doc["reachable"]:
+    print("  unreachable: the target's voxel is off the map's grid or holds no configuration")
+    return 0
+  print(f"  voxel {doc['voxel']}")
+  for name, q0, q in zip(ftm_map.joint_names, res.stored_q, res.q):
+    print(f"  {name:<10} q = {q:+.5f} rad   (stored {q0:+.5f})")
+  print(f"  tip ({res.tip[0]:.5f}, {res.tip[1]:.5f}, {res.tip[2]:.5f}) m, error "
+        f"{doc['tip_error_m'] * 1e6:.3g} um after {doc['steps']} DLS steps"
+        + ("" if doc["converged"] else f" (NOT within {TOLERANCE * 1000:g} mm)"))
+  print(f"  FI {doc['fi_N']:.3f} N   DMI {doc['dmi']:.4f}   JLI {doc['jli']:.4f}   "
+        f"FtM {doc['ftm_N']:.3f} N")
+  return 0
