@@ -1,7 +1,11 @@
 """The ``ftm-jax`` command line.
 
-    ftm-jax map  [--hand SPEC] [--finger a,b] [--voxel-size M] [--candidates N] [--out DIR]
-    ftm-jax plot MAP_OR_DIR --out FIG.png
+    ftm-jax map   [--hand SPEC] [--finger a,b] [--voxel-size M] [--candidates N] [--refine K]
+                  [--out DIR]
+    ftm-jax plot  MAP_OR_DIR --out FIG.png
+    ftm-jax pose  MAP X Y Z [--hand SPEC] [--json]          (ftm_jax.cli.pose)
+    ftm-jax grasp [--object sphere --radius R --fingers a,b,c] [--maps DIR] [--pso]
+                                                            (ftm_jax.cli.grasp)
 
 Errors in what the user gave (a spec, a file, an argument) print one ``error:`` line naming the file,
 the finger and the field, and exit with status 2, without a traceback. Nothing existing is overwritten

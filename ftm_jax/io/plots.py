@@ -107,7 +107,13 @@ def hand_figure(maps: dict, path, *, field: str = "ftm", max_points: int = 20000
   plt = _mpl()
   fig = plt.figure(figsize=(9, 7), constrained_layout=True)
   ax = fig.add_subplot(projection="3d")
-  vmax = max(float(_field(m, field)[m.reachable].max()) for m in maps.values() if m.num_reachable)
+  every = [_field(m, field)[m.reachable] for m in maps.values() if m.num_reachable]
+  # the fields are skewed (most voxels hold near-singular or limit poses): the colour scale stops at
+  # the 99th percentile over all fingers; voxels below a tenth of it are drawn as a faint grey
+  # cloud, the others coloured, in increasing order and growing with the field, so the good regions
+  # stay in view
+  vmax = float(np.percentile(np.concatenate(every), 99)) if every else 1.0
+  vmax = vmax if vmax > 0 else 1.0
   sc = None
   for name, m in maps.items():
     pts = m.centers()[m.reachable] * 1000
@@ -115,9 +121,15 @@ def hand_figure(maps: dict, path, *, field: str = "ftm", max_points: int = 20000
     if len(pts) > max_points:
       sel = np.linspace(0, len(pts) - 1, max_points).astype(int)
       pts, vals = pts[sel], vals[sel]
-    sc = ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=vals, s=2, cmap="viridis", vmin=0,
-                    vmax=vmax, alpha=0.5, depthshade=False)
-    top = pts[np.argmax(vals)] if len(vals) else None
+    order = np.argsort(vals, kind="stable")
+    pts, vals = pts[order], vals[order]
+    low = vals < 0.1 * vmax  # the rest of the workspace, as faint context
+    ax.scatter(pts[low, 0], pts[low, 1], pts[low, 2], s=1, color="0.75", alpha=0.08,
+               depthshade=False, rasterized=True)
+    size = 2.0 + 6.0 * np.clip(vals[~low] / vmax, 0.0, 1.0)
+    sc = ax.scatter(pts[~low, 0], pts[~low, 1], pts[~low, 2], c=vals[~low], s=size,
+                    cmap="viridis", vmin=0, vmax=vmax, alpha=0.7, depthshade=False)
+    top = pts[-1] if len(vals) else None
     if top is not None:
       ax.text(*top, name, fontsize=9)
   if extra is not None:
@@ -129,7 +141,8 @@ def hand_figure(maps: dict, path, *, field: str = "ftm", max_points: int = 20000
   ax.view_init(elev=20, azim=-60)
   if sc is not None:
     unit = "N" if field in ("ftm", "fi") else "-"
-    fig.colorbar(sc, ax=ax, shrink=0.6, label=f"{field.upper()} ({unit})")
+    fig.colorbar(sc, ax=ax, shrink=0.6, extend="max",
+                 label=f"{field.upper()} ({unit}; scale clipped at the 99th percentile)")
   ax.set_title(title or f"{field.upper()} over every finger's workspace (hand frame)")
   path = Path(path)
   path.parent.mkdir(parents=True, exist_ok=True)
