@@ -39,7 +39,7 @@ import numpy as np
 from ftm_jax.errors import FtmError
 from ftm_jax.grasp import problem as gp
 from ftm_jax.grasp.search import GraspResult
-from ftm_jax.hand.model import Hand
+from ftm_jax.hand.model import Hand, mj_data_at
 from ftm_jax.maps.build import dls_step
 from ftm_jax.maps.ftm_map import FtmMap
 from ftm_jax.metrics import composite
@@ -157,11 +157,7 @@ def mujoco_kinematics(hand: Hand, q: dict, *, mass: bool = False) -> dict:
   """
   import mujoco
   m = hand.mj_model
-  d = mujoco.MjData(m)
-  d.qpos[:] = hand.qpos0
-  for n, qn in q.items():
-    d.qpos[hand.finger(n).qpos_adr] = np.asarray(qn, np.float64)
-  mujoco.mj_kinematics(m, d)
+  d = mj_data_at(hand, q)
   mujoco.mj_comPos(m, d)
   full = None
   if mass:

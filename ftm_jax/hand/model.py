@@ -280,3 +280,14 @@ def load_hand(name_or_path="shadow") -> Hand:
   if key in BUNDLED:
     return hand_from_spec(read_spec(bundled_spec_path(key)))
   return hand_from_spec(read_spec(Path(name_or_path)))
+
+
+def mj_data_at(hand: Hand, q: dict) -> mujoco.MjData:
+  """MuJoCo C-API data after ``mj_kinematics`` with the given fingers at ``q`` (finger name -> (m,)
+  configuration) and every other joint at ``hand.qpos0``."""
+  d = mujoco.MjData(hand.mj_model)
+  d.qpos[:] = hand.qpos0
+  for n, qn in q.items():
+    d.qpos[hand.finger(n).qpos_adr] = np.asarray(qn, np.float64)
+  mujoco.mj_kinematics(hand.mj_model, d)
+  return d

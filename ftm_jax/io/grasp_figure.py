@@ -14,7 +14,7 @@ import numpy as np
 
 from ftm_jax.grasp import problem as gp
 from ftm_jax.grasp.search import GraspResult
-from ftm_jax.hand.model import Hand
+from ftm_jax.hand.model import Hand, mj_data_at
 
 COLOURS = {"thumb": "tab:red", "index": "tab:blue", "middle": "tab:green", "ring": "tab:purple",
            "little": "tab:orange"}
@@ -36,11 +36,7 @@ def finger_polylines(hand: Hand, q: dict) -> dict:
   """
   import mujoco
   m = hand.mj_model
-  d = mujoco.MjData(m)
-  d.qpos[:] = hand.qpos0
-  for n, qn in q.items():
-    d.qpos[hand.finger(n).qpos_adr] = np.asarray(qn, np.float64)
-  mujoco.mj_kinematics(m, d)
+  d = mj_data_at(hand, q)
   rot, org = np.asarray(hand.frame_rotation), np.asarray(hand.frame_origin)
   out = {}
   for n in q:
