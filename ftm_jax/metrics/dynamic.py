@@ -35,6 +35,20 @@ def acceleration_radius_batched(jac, mass, coupling, f_min, f_max, *, bias=None)
   return zt.inscribed_radius(zt.facets(p_acc))
 
 
+def check_inputs(jac, mass, coupling, bias=None):
+  """Floating-point copies of one configuration's (3, m) J, (m, m) M, (m, n) C and optional (m,)
+  bias, with their shapes checked (shared by the exact and the LP path)."""
+  jac, mass, coupling = _as_float(jac), _as_float(mass), _as_float(coupling)
+  chex.assert_rank([jac, mass, coupling], 2)
+  chex.assert_axis_dimension(jac, 0, 3)
+  chex.assert_shape(mass, (jac.shape[1], jac.shape[1]))
+  chex.assert_equal(coupling.shape[0], jac.shape[1])
+  if bias is not None:
+    bias = _as_float(bias)
+    chex.assert_shape(bias, (jac.shape[1],))
+  return jac, mass, coupling, bias
+
+
 def acceleration_radius(jac, mass, coupling, f_min, f_max, *, bias=None, constraints=None):
   """``R(P_acc)``: radius of the largest origin-centred ball in ``P_acc = J M^{-1} P_tau`` (eqs. 19-20).
 
@@ -67,14 +81,7 @@ def acceleration_radius(jac, mass, coupling, f_min, f_max, *, bias=None, constra
     return general.acceleration_radius_general(
         jac, mass, coupling, general.tendon_polytope(n, f_min, f_max, constraints),
         bias=bias).radius
-  jac, mass, coupling = _as_float(jac), _as_float(mass), _as_float(coupling)
-  chex.assert_rank([jac, mass, coupling], 2)
-  chex.assert_axis_dimension(jac, 0, 3)
-  chex.assert_shape(mass, (jac.shape[1], jac.shape[1]))
-  chex.assert_equal(coupling.shape[0], jac.shape[1])
-  if bias is not None:
-    bias = _as_float(bias)
-    chex.assert_shape(bias, (jac.shape[1],))
+  jac, mass, coupling, bias = check_inputs(jac, mass, coupling, bias)
   return acceleration_radius_batched(jac, mass, coupling, f_min, f_max, bias=bias)
 
 

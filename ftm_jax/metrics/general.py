@@ -540,14 +540,7 @@ def acceleration_radius_general(jac, mass, coupling, limits: TendonPolytope, *, 
   References:
     Li et al. 2024, eqs. 19-20; Graettinger and Krogh 1988.
   """
-  jac, mass, coupling = _float(jac), _float(mass), _float(coupling)
-  chex.assert_rank([jac, mass, coupling], 2)
-  chex.assert_axis_dimension(jac, 0, 3)
-  chex.assert_shape(mass, (jac.shape[1], jac.shape[1]))
-  chex.assert_equal(coupling.shape[0], jac.shape[1])
-  if bias is not None:
-    bias = _float(bias)
-    chex.assert_shape(bias, (jac.shape[1],))
+  jac, mass, coupling, bias = dynamic.check_inputs(jac, mass, coupling, bias)
   return acceleration_radius_general_batched(jac, mass, coupling, limits, bias=bias,
                                              directions=directions, refine=refine,
                                              iterations=iterations, tol=tol)
