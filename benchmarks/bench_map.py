@@ -227,7 +227,9 @@ def add_arguments(p) -> None:
   p.add_argument("--ik-fingers", nargs="*", help="fingers of the IK case ('all' for every one)")
   p.add_argument("--voxel-size", type=float)
   p.add_argument("--baseline-sample", type=int)
-  p.add_argument("--chunk", type=int)
+  p.add_argument("--chunk", type=int, nargs="+",
+                 help="candidates per chunk; several values sweep the whole-hand sample cases "
+                      "(the other cases use the first)")
   p.add_argument("--no-baselines", action="store_true", help="skip the mujoco+pycapacity baseline")
   p.add_argument("--stages", action="store_true",
                  help="also time the stages of the first whole-hand case one chunk at a time")
@@ -241,9 +243,13 @@ def main(args) -> list:
     if val is not None:
       p[key] = val
   started, load0 = common.utc_now(), common.load_average()
-  base = dict(voxel_size=p["voxel_size"], chunk=p["chunk"], repeats=p["repeats"], seed=args.seed)
+  chunks = p["chunk"] if isinstance(p["chunk"], list) else [p["chunk"]]
+  p["chunk"] = chunks
+  base = dict(voxel_size=p["voxel_size"], chunk=chunks[0], repeats=p["repeats"], seed=args.seed)
+  sweep = lambda c: "" if len(chunks) == 1 else f" chunk={c}"
   cases = [dict(kind="ftm_jax", fingers="all", method="sample", candidates=n,
-                label=f"whole hand sample n={n}", **base) for n in p["candidates"]]
+                label=f"whole hand sample n={n}{sweep(c)}", **dict(base, chunk=c))
+           for n in p["candidates"] for c in chunks]
   cases += [dict(kind="ftm_jax", fingers=["index"], method="sample", candidates=n,
                  label=f"index sample n={n}", **base) for n in p["index_candidates"]]
   if p["ik_seeds"]:

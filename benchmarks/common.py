@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS_DIR = Path(__file__).resolve().parent / "results"
+RESULTS_DIR = Path(os.environ.get("FTM_BENCH_RESULTS") or Path(__file__).resolve().parent / "results")
 SCHEMA = "ftm_jax-bench/1"
 
 #: Distributions whose versions every result records.

@@ -53,13 +53,15 @@ def _bytes(b: int | None) -> str:
   return f"{b} B"
 
 
-def _machine(doc: dict) -> str:
+def _machine(doc: dict, baseline: bool = False) -> str:
+  """The machine of a row; a CPU baseline in a GPU run ran on that GPU host's CPU."""
   m = doc.get("machine", {})
   dev = doc.get("device", "?")
-  if m.get("gpu"):
-    return f"{dev}: {m['gpu']}"
   cores = m.get("cpu_affinity") or m.get("cpu_count")
-  return f"{dev}: {m.get('cpu_model', '?')}, {cores} cores"
+  cpu = f"{m.get('cpu_model', '?')}, {cores} cores"
+  if m.get("gpu"):
+    return f"host CPU of the {m['gpu']} ({cpu})" if baseline else f"{dev}: {m['gpu']}"
+  return f"{dev}: {cpu}"
 
 
 def _unit(doc: dict, case: dict) -> str:
@@ -132,6 +134,14 @@ def _cases(doc: dict) -> list[dict]:
   if bench == "scaling":
     fingers = "+".join((cases[0].get("case") or {}).get("fingers", []) or ["?"]) if cases else "?"
     cases = [dict(c, name=f"ftm_jax/map {fingers}") for c in cases]
+  if bench == "map":
+    def label(c):
+      k = c.get("case") or {}
+      fl = k.get("fingers")
+      who = "whole hand" if fl == "all" else "+".join(fl or ["?"])
+      return f"ftm_jax/{k.get('method', '?')} {who}, chunk {k.get('chunk', '?')}"
+    cases = [dict(c, name=label(c)) if str(c.get("name", "")).startswith("ftm_jax") else c
+             for c in cases]
   if bench == "grasp" and isinstance(doc.get("headline"), dict):
     h = doc["headline"]
     cases = [dict(name="ftm_jax/adam to PSO's best", n=h.get("seeds"),
@@ -164,12 +174,13 @@ def rows(docs: list[tuple[Path, dict]]) -> list[list[str]]:
       dtype = case.get("row_dtype") or (doc.get("baselines_dtype", "f64").split()[0] if is_baseline
                                         else doc.get("dtype", "-"))
       if "error" in case:
-        out.append([doc.get("benchmark", "?"), name, _n(case), _machine(doc), dtype, "error", "-",
+        out.append([doc.get("benchmark", "?"), name, _n(case), _machine(doc, is_baseline), dtype,
+                    "error", "-",
                      "-", "-", date])
         continue
       ratio = _ratios(case, comps) or ("(baseline)" if is_baseline else "-")
       out.append([
-          str(doc.get("benchmark", "?")), name, _n(case), _machine(doc), str(dtype),
+          str(doc.get("benchmark", "?")), name, _n(case), _machine(doc, is_baseline), str(dtype),
           _time(_median(case)), _throughput(doc, case),
           _bytes(case.get("peak_memory_bytes")), ratio, date,
       ])

@@ -145,7 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
   m.add_argument("--model", choices=("projection", "equilibrium"), default="projection")
   m.add_argument("--gravity", action="store_true", help="include gravity torques")
   m.add_argument("--seed", type=int, default=0)
-  m.add_argument("--chunk-size", type=int, default=1 << 14)
+  m.add_argument("--chunk-size", type=int, default=None,
+                 help="candidates per chunk (default: 16384 on CPU, 65536 on a GPU)")
   m.add_argument("--refine", type=int, default=0, metavar="K",
                  help="nullspace refinement of every voxel's best candidate: K gradient steps "
                  "(default 0: off)")

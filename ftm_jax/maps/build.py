@@ -171,6 +171,7 @@ def workspace_bounds(hand: Hand, names: Sequence[str], *, samples: int = 1 << 15
     cache[ckey] = jax.jit(tips)
   specs = tuple(hand.finger(n).spec for n in names)
   out = cache[ckey](hand.mjx_model, specs, key)
+  out = jax.device_get(out)  # one transfer for every finger
   return {n: (np.asarray(lo), np.asarray(hi)) for n, (lo, hi) in zip(names, out)}
 
 
@@ -393,6 +394,16 @@ def _to_map(hand, name, grid, r_ref, st, reach, dmi, ftm, meta) -> FtmMap:
       metadata={**meta, "outside_grid": int(st.outside), "r_max_own": float(st.r_max)})
 
 
+def default_chunk_size(backend: str | None = None) -> int:
+  """Candidates per chunk when none is given: 2^14 on CPU, 2^16 on a GPU or TPU.
+
+  On an H100 the whole-hand 2 mm map ran fastest at 2^16 of the chunks tried (2^16 to 2^21,
+  ``benchmarks/results/map-*gpu*.json``); on CPU larger chunks only add memory.
+  """
+  backend = backend or jax.default_backend()
+  return 1 << 14 if backend == "cpu" else 1 << 16
+
+
 def resolve_fingers(hand: Hand, finger) -> tuple[str, ...]:
   if finger is None:
     return tuple(hand.fingers)
@@ -405,7 +416,7 @@ def resolve_fingers(hand: Hand, finger) -> tuple[str, ...]:
 
 
 def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates: int | None = None,
-              method: str = "sample", key=None, chunk_size: int = 1 << 14,
+              method: str = "sample", key=None, chunk_size: int | None = None,
               model: str = "projection", gravity: bool = False, ik_iterations: int = 40,
               prepass: int = 1 << 16, grids: dict | None = None, r_max: dict | None = None,
               devices=None, progress: Callable[[int, int], None] | None = None, refine=None):
@@ -423,7 +434,8 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
       and its neighbours, seeds solved by fixed-iteration damped least squares; seeds that do not end
       in the voxel are discarded).
     key: JAX PRNG key (default ``jax.random.key(0)``); the map is deterministic for a given key.
-    chunk_size: candidates per chunk inside the compiled loop (bounds peak memory).
+    chunk_size: candidates per chunk inside the compiled loop (bounds peak memory); default
+      :func:`default_chunk_size` (2^14 on CPU, 2^16 on an accelerator).
     model: fingertip force set, ``"projection"`` (eq. 14) or ``"equilibrium"``.
     gravity: include the gravity torque bias ``G(q)`` (paper footnote 3).
     ik_iterations: DLS iterations for ``"ik"``.
@@ -452,6 +464,7 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
     raise FtmError(f"must be positive, got {voxel_size}", field="voxel_size")
   if candidates is not None and candidates <= 0:  # 0 would silently mean the default
     raise FtmError(f"must be positive, got {candidates}", field="candidates")
+  chunk_size = default_chunk_size() if chunk_size is None else int(chunk_size)
   if chunk_size <= 0:
     raise FtmError(f"must be positive, got {chunk_size}", field="chunk_size")
   names = resolve_fingers(hand, finger)
@@ -503,6 +516,7 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
   out = cache[ckey](*args)
   jax.block_until_ready(out)
   run_s = time.perf_counter() - t2
+  out, r_host = jax.device_get((out, r_refs))  # one device-to-host transfer for every finger
   seconds = time.perf_counter() - t0
   meta = {"hand": hand.name, "hand_source": str(hand.source), "hand_spec": hand.spec_text,
           "method": method, "candidates": int(candidates), "evaluated": int(total),
@@ -511,7 +525,7 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
           "compile_seconds": compile_s, "run_seconds": run_s,
           "key": np.asarray(jax.random.key_data(key)).tolist()}
   maps = {n: _to_map(hand, n, g, float(r), *res, meta)
-          for n, g, r, res in zip(names, glist, r_refs, out)}
+          for n, g, r, res in zip(names, glist, r_host, out)}
   if refine is not None:
     from ftm_jax.maps.refine import refine_built  # not at the top: maps.refine imports this module
     maps = refine_built(hand, maps, refine)
