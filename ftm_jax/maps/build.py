@@ -75,29 +75,34 @@ def voxel_index(grid: Grid, tips):
 
 
 def update_state(state: VoxelState, flat, valid, q, a: composite.Assessment) -> VoxelState:
-  """Fold a chunk of B candidates into the per-voxel best (ties: the earliest candidate)."""
+  """Fold a chunk of B candidates into the per-voxel best (ties: the earliest candidate).
+
+  Work and memory traffic are O(B) scatters into the carried state plus one O(V) index buffer, so
+  a chunk costs little more on a large grid than on a small one.
+  """
   v = state.score.shape[0]
   b = flat.shape[0]
   score = jnp.where(valid, a.score(), -1.0)
-  seg = jnp.where(valid, flat, v)  # invalid candidates go to an overflow segment
-  best = jax.ops.segment_max(score, seg, num_segments=v + 1)
-  top = valid & (score == best[seg])
-  # ties go to the earliest candidate, as across chunks (strict improvement), so the result does not
+  seg = jnp.where(valid, flat, v)  # invalid candidates index past the end: dropped by the scatters
+  at = jnp.minimum(seg, v - 1)
+  new_score = state.score.at[seg].max(score, mode="drop")
+  # candidates that beat the voxel's previous best and equal its new best ...
+  top = valid & (score > state.score[at]) & (score == new_score[at])
+  # ... of which the earliest wins, as across chunks (strict improvement), so the result does not
   # depend on how candidates are split into chunks or over devices
-  win = jax.ops.segment_min(jnp.where(top, jnp.arange(b), b), seg, num_segments=v + 1)[:v]
-  best = best[:v]
-  improve = best > state.score
-  win = jnp.clip(win, 0, b - 1)
+  order = jnp.arange(b)
+  win = jnp.full((v,), b, order.dtype).at[seg].min(jnp.where(top, order, b), mode="drop")
+  winner = top & (win[at] == order)
+  put = jnp.where(winner, seg, v)  # at most one winner per voxel
 
   def take(old, new):
-    mask = improve.reshape((v,) + (1,) * (old.ndim - 1))
-    return jnp.where(mask, new[win], old)
+    return old.at[put].set(new.astype(old.dtype), mode="drop")
 
-  counts = state.counts + jax.ops.segment_sum(valid.astype(jnp.int32), seg, num_segments=v + 1)[:v]
   return VoxelState(
-      score=jnp.where(improve, best, state.score), q=take(state.q, q), fi=take(state.fi, a.fi),
+      score=new_score, q=take(state.q, q), fi=take(state.fi, a.fi),
       radius=take(state.radius, a.radius), jli=take(state.jli, a.jli),
-      peak_forces=take(state.peak_forces, a.peak_forces), counts=counts,
+      peak_forces=take(state.peak_forces, a.peak_forces),
+      counts=state.counts.at[seg].add(valid.astype(state.counts.dtype), mode="drop"),
       r_max=state.r_max, outside=state.outside)
 
 
