@@ -120,7 +120,8 @@ def compiled_kinematics(hand: Hand, names: tuple[str, ...], *, mass: bool = True
   return cache[key]
 
 
-def finger_kinematics(hand: Hand, finger: str, q, *, gravity: bool = False) -> FingerKinematics:
+def finger_kinematics(hand: Hand, finger: str, q, *, gravity: bool = False,
+                      mx=None) -> FingerKinematics:
   """Tip position, translational Jacobian and mass matrix of one finger at one configuration.
 
   The other joints stay at the model's reference configuration. Compose with ``jax.vmap`` for many
@@ -131,6 +132,9 @@ def finger_kinematics(hand: Hand, finger: str, q, *, gravity: bool = False) -> F
     finger: finger name.
     q: (m,) joint configuration of the finger, in ``hand.fingers[finger].joint_names`` order.
     gravity: also compute the gravity torque ``G(q)``.
+    mx: the MJX model (default ``hand.mjx_model``). Inside your own ``jax.jit``, pass it as an
+      argument of the jitted function: a model read from ``hand`` there becomes a compile-time
+      constant, which makes compiling markedly slower.
 
   Returns:
     :class:`FingerKinematics` in the hand frame.
@@ -140,10 +144,11 @@ def finger_kinematics(hand: Hand, finger: str, q, *, gravity: bool = False) -> F
   if q.shape != (f.num_joints,):
     raise ValueError(f"q for finger {finger!r} must have shape ({f.num_joints},), got {q.shape}")
   fn = compiled_kinematics(hand, (finger,), gravity=gravity)
-  return fn(hand.mjx_model, (q,))[0]
+  return fn(hand.mjx_model if mx is None else mx, (q,))[0]
 
 
-def hand_kinematics(hand: Hand, q: dict, *, gravity: bool = False) -> dict[str, FingerKinematics]:
+def hand_kinematics(hand: Hand, q: dict, *, gravity: bool = False,
+                    mx=None) -> dict[str, FingerKinematics]:
   """Kinematics of every finger in ``q`` from one hand configuration, in one MJX pass.
 
   Args:
@@ -151,6 +156,7 @@ def hand_kinematics(hand: Hand, q: dict, *, gravity: bool = False) -> dict[str, 
     q: finger name -> (m,) configuration; fingers not given are not evaluated (their joints stay at
       the reference configuration).
     gravity: also compute gravity torques.
+    mx: the MJX model (default ``hand.mjx_model``); see :func:`finger_kinematics`.
 
   Returns:
     finger name -> :class:`FingerKinematics`.
@@ -161,5 +167,5 @@ def hand_kinematics(hand: Hand, q: dict, *, gravity: bool = False) -> dict[str, 
     if jnp.shape(q[n]) != (f.num_joints,):
       raise ValueError(f"q[{n!r}] must have shape ({f.num_joints},), got {jnp.shape(q[n])}")
   fn = compiled_kinematics(hand, names, gravity=gravity)
-  res = fn(hand.mjx_model, tuple(jnp.asarray(q[n]) for n in names))
+  res = fn(hand.mjx_model if mx is None else mx, tuple(jnp.asarray(q[n]) for n in names))
   return dict(zip(names, res))

@@ -86,9 +86,16 @@ class Hand:
 
   @functools.cached_property
   def mjx_model(self):
-    """The MJX model (collisions switched off: ftm_jax needs none)."""
+    """The MJX model (collisions switched off: ftm_jax needs none).
+
+    Built on first use with concrete arrays, also when that first use is inside a ``jax.jit`` trace
+    (else the cached model would hold that trace's tracers).
+    """
+    import jax
+
     from ftm_jax.hand.mjx_import import mjx  # imported here: loading a hand needs no JAX device
-    return mjx().put_model(_kinematic_copy(self.mj_model))
+    with jax.ensure_compile_time_eval():
+      return mjx().put_model(_kinematic_copy(self.mj_model))
 
   def finger(self, name: str) -> Finger:
     if name not in self.fingers:

@@ -8,10 +8,10 @@
   block and gravity torque (the fingers are separate chains from the fixed palm); both equal the C
   API oracle there.
 
-Everything is traced into one jit(vmap(...)) over five configurations of the shared batch (the lower
-and upper limits and three random ones), so this module compiles once (a compile per finger would
-dominate the suite's time). Measured: |jacfwd - jac| / max|jac| <= 2.2e-7 (also vs mj_jacSite),
-cross derivatives exactly 0; hand vs finger <= 3.6e-7 relative (tips identical), each vs the C API
+Each of the three computations is one jit(vmap(...)) over five configurations of the shared batch
+(the lower and upper limits and three random ones), with the MJX model passed in as an argument
+(``mx=``) rather than read from the hand inside the trace. Measured: |jacfwd - jac| / max|jac| <=
+2.2e-7 (also vs mj_jacSite), cross derivatives exactly 0; hand vs finger <= 3.6e-7 relative (tips identical), each vs the C API
 <= 5.3e-7.
 """
 
@@ -36,16 +36,16 @@ def evaluated(shadow_hand, results):
 
   tip_fn = compiled_kinematics(hand, FINGERS, mass=False)  # the mass matrix is not needed here
 
-  def tips(q):
-    return {f: k.tip for f, k in zip(FINGERS, tip_fn(hand.mjx_model, tuple(q[f] for f in FINGERS)))}
-
-  def evaluate(q):
-    whole = hand_kinematics(hand, q, gravity=True)
-    each = {f: finger_kinematics(hand, f, q[f], gravity=True) for f in FINGERS}
-    return whole, each, jax.jacfwd(tips)(q)
+  def tips(mx, q):
+    return {f: k.tip for f, k in zip(FINGERS, tip_fn(mx, tuple(q[f] for f in FINGERS)))}
 
   q = {f: jnp.asarray(r.q[f][ROWS], jnp.float32) for f in FINGERS}
-  whole, each, auto = jax.jit(jax.vmap(evaluate))(q)
+  # the model is an argument of each program (not a constant folded into it)
+  batched = lambda fn: jax.jit(jax.vmap(fn, in_axes=(None, 0)))(hand.mjx_model, q)  # noqa: E731
+  whole = batched(lambda mx, q: hand_kinematics(hand, q, gravity=True, mx=mx))
+  each = batched(lambda mx, q: {f: finger_kinematics(hand, f, q[f], gravity=True, mx=mx)
+                                for f in FINGERS})
+  auto = batched(lambda mx, q: jax.jacfwd(tips, argnums=1)(mx, q))
   np_ = lambda t: jax.tree.map(np.asarray, t)  # noqa: E731
   return r, np_(whole), np_(each), np_(auto)
 
@@ -87,3 +87,15 @@ def test_eager_calls_check_q_shapes(shadow_hand):
     finger_kinematics(hand, "index", jnp.zeros(5))
   with pytest.raises(ValueError, match="thumb"):
     hand_kinematics(hand, {"thumb": jnp.zeros(4)})
+
+
+def test_mjx_model_first_built_inside_a_trace_is_concrete():
+  """The MJX model is built on first use; a first use inside jit must not cache that trace's
+  tracers on the hand (a later use outside would then fail with a leaked-tracer error)."""
+  from ftm_jax.hand.model import load_hand
+  hand = load_hand("shadow")  # a fresh Hand: its model is not built yet
+  assert "mjx_model" not in hand.__dict__
+  inside = jax.jit(lambda: hand.mjx_model.body_pos.sum())()
+  outside = np.asarray(hand.mjx_model.body_pos)  # raises on a leaked tracer
+  np.testing.assert_allclose(float(inside), outside.sum(), rtol=1e-6)
+  np.testing.assert_array_equal(outside, hand.mj_model.body_pos.astype(outside.dtype))

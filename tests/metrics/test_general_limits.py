@@ -69,17 +69,15 @@ def _exact_metrics(jac, mass, c, lo, hi, d, bias):
 
 
 @jax.jit
-def _lp_30(*args):
-  return jax.vmap(_lp_metrics)(*args)
-
-
-@jax.jit
-def _lp_3(*args):
-  return jax.vmap(lambda *a: _lp_metrics(*a, iterations=3))(*args)
+def _lp(iterations, *args):
+  return jax.vmap(lambda *a: _lp_metrics(*a, iterations=iterations))(*args)
 
 
 def LP(*args):  # noqa: N802
-  return _lp_3(*args[:9]) if len(args) == 10 and args[9] == 3 else _lp_30(*args)
+  """The LP metrics of a batch; a tenth argument sets the iterations (default 30). The iteration
+  count is traced, so 30 and 3 iterations share one compiled program per shape."""
+  iterations = args[9] if len(args) == 10 else 30
+  return _lp(jnp.asarray(iterations, jnp.int32), *args[:9])
 
 
 def _rel(a, b):
