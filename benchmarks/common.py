@@ -27,7 +27,9 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS_DIR = Path(os.environ.get("FTM_BENCH_RESULTS") or Path(__file__).resolve().parent / "results")
+#: Where result files go: benchmarks/results, or $FTM_BENCH_RESULTS (e.g. for smoke runs).
+RESULTS_DIR = Path(os.environ.get("FTM_BENCH_RESULTS")
+                   or Path(__file__).resolve().parent / "results")
 SCHEMA = "ftm_jax-bench/1"
 
 #: Distributions whose versions every result records.

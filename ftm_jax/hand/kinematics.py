@@ -132,9 +132,9 @@ def finger_kinematics(hand: Hand, finger: str, q, *, gravity: bool = False,
     finger: finger name.
     q: (m,) joint configuration of the finger, in ``hand.fingers[finger].joint_names`` order.
     gravity: also compute the gravity torque ``G(q)``.
-    mx: the MJX model (default ``hand.mjx_model``). Inside your own ``jax.jit``, pass it as an
-      argument of the jitted function: a model read from ``hand`` there becomes a compile-time
-      constant, which makes compiling markedly slower.
+    mx: the MJX model (default ``hand.mjx_model``). Inside your own ``jax.jit``, a model read from
+      ``hand`` is a constant of that program; pass it as an argument of the jitted function to
+      keep it an input (e.g. to evaluate modified models with one compiled program).
 
   Returns:
     :class:`FingerKinematics` in the hand frame.

@@ -77,8 +77,8 @@ def voxel_index(grid: Grid, tips):
 def update_state(state: VoxelState, flat, valid, q, a: composite.Assessment) -> VoxelState:
   """Fold a chunk of B candidates into the per-voxel best (ties: the earliest candidate).
 
-  Work and memory traffic are O(B) scatters into the carried state plus one O(V) index buffer, so
-  a chunk costs little more on a large grid than on a small one.
+  The winners are scattered into the carried state (O(B) per field); the only per-chunk O(V) work is
+  one integer buffer for the tie-break.
   """
   v = state.score.shape[0]
   b = flat.shape[0]
@@ -403,7 +403,7 @@ def default_chunk_size(backend: str | None = None) -> int:
   """Candidates per chunk when none is given: 2^14 on CPU, 2^16 on a GPU or TPU.
 
   On an H100 the whole-hand 2 mm map ran fastest at 2^16 of the chunks tried (2^16 to 2^21,
-  ``benchmarks/results/map-*gpu*.json``); on CPU larger chunks only add memory.
+  ``benchmarks/results/map-*gpu*.json``); on CPU it stays 2^14, the chunk the CPU benchmarks use.
   """
   backend = backend or jax.default_backend()
   return 1 << 14 if backend == "cpu" else 1 << 16
