@@ -197,9 +197,11 @@ def achieved_fraction(entry: dict, flops: dict | None, peaks: dict | None) -> di
   if "flops_per_config" in ca:
     out["xla_flop_per_s"] = ca["flops_per_config"] * thr
     out["xla_flops_fraction_of_fp32_peak"] = out["xla_flop_per_s"] / pf
+    out["configs_per_s_bound_fp32_xla_flops"] = pf / ca["flops_per_config"]
   if "bytes_accessed_per_config" in ca:
     out["xla_bytes_per_s"] = ca["bytes_accessed_per_config"] * thr
     out["xla_bytes_fraction_of_hbm_peak"] = out["xla_bytes_per_s"] / pb
+    out["configs_per_s_bound_hbm_xla_bytes"] = pb / ca["bytes_accessed_per_config"]
     if pc:
       out["xla_bytes_fraction_of_measured_copy"] = out["xla_bytes_per_s"] / pc
   if flops and entry.get("name", "").startswith("ftm_jax/"):
@@ -209,10 +211,6 @@ def achieved_fraction(entry: dict, flops: dict | None, peaks: dict | None) -> di
     out["model_bytes_fraction_of_hbm_peak"] = out["model_bytes_per_s"] / pb
     out["configs_per_s_bound_fp32_model_flops"] = pf / flops["flops_per_config"]
     out["configs_per_s_bound_hbm_model_bytes"] = pb / flops["bytes_per_config"]
-  if "flops_per_config" in ca:
-    out["configs_per_s_bound_fp32_xla_flops"] = pf / ca["flops_per_config"]
-  if "bytes_accessed_per_config" in ca:
-    out["configs_per_s_bound_hbm_xla_bytes"] = pb / ca["bytes_accessed_per_config"]
   out["note"] = ("fractions = per-configuration counts x measured configurations/s / device peak; "
                  "xla_*: XLA cost analysis of the compiled program (every elementwise op a flop, "
                  "every fusion operand/result bytes), model_*: flop_model (arithmetic only, "

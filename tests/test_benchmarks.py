@@ -51,5 +51,7 @@ def test_gpu_run_baseline_row_names_the_host_cpu():
          "baseline": {"name": "mujoco+pycapacity", "seconds_per_finger_candidate": 0.5}}
   rows = make_table.rows([(None, doc)])
   assert rows[0][1] == "ftm_jax/sample whole hand, chunk 65536" and rows[0][3] == "gpu: H100"
+  assert rows[0][5:9] == ["500 ms", "20 finger-candidates/s", "-", "mujoco_pycapacity 3x"]
   assert rows[1][1] == "mujoco+pycapacity"
   assert rows[1][3] == "host CPU of the H100 (Xeon, 16 cores)"
+  assert rows[1][6] == "2 finger-candidates/s" and rows[1][8] == "(baseline)"  # 1 / 0.5 s

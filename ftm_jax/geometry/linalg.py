@@ -22,6 +22,11 @@ import math
 import jax.numpy as jnp
 
 
+def as_float(x) -> jnp.ndarray:
+  """``x`` as an array of JAX's default float type (float32, or float64 with ``jax_enable_x64``)."""
+  return jnp.asarray(x, dtype=jnp.result_type(float))
+
+
 def pad_batch(x: jnp.ndarray, core: int, nbatch: int) -> jnp.ndarray:
   """Give ``x`` (``core`` structure axes, then batch axes) exactly ``nbatch`` batch axes, adding
   trailing singleton axes, so it broadcasts against arrays with a trailing batch."""

@@ -508,8 +508,8 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
           str(hand.mjx_model.body_pos.dtype), None if method == "sample" else
           hashlib.sha256(b"".join(np.ascontiguousarray(t).tobytes() for t in targets)).hexdigest())
   t1 = time.perf_counter()
-  r_refs = tuple(jnp.asarray((r_max or {}).get(n, 0.0), hand.mjx_model.body_pos.dtype)
-                 for n in names)
+  r_ref_values = [float((r_max or {}).get(n, 0.0)) for n in names]
+  r_refs = tuple(jnp.asarray(r, hand.mjx_model.body_pos.dtype) for r in r_ref_values)
   args = (hand.mjx_model, specs, k_run, r_refs)
   if devices and len(devices) > 1:
     from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
@@ -521,7 +521,7 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
   out = cache[ckey](*args)
   jax.block_until_ready(out)
   run_s = time.perf_counter() - t2
-  out, r_host = jax.device_get((out, r_refs))  # one device-to-host transfer for every finger
+  out = jax.device_get(out)  # one device-to-host transfer for every finger
   seconds = time.perf_counter() - t0
   meta = {"hand": hand.name, "hand_source": str(hand.source), "hand_spec": hand.spec_text,
           "method": method, "candidates": int(candidates), "evaluated": int(total),
@@ -529,8 +529,8 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
           "dtype": str(hand.mjx_model.body_pos.dtype), "seconds": seconds,
           "compile_seconds": compile_s, "run_seconds": run_s,
           "key": np.asarray(jax.random.key_data(key)).tolist()}
-  maps = {n: _to_map(hand, n, g, float(r), *res, meta)
-          for n, g, r, res in zip(names, glist, r_host, out)}
+  maps = {n: _to_map(hand, n, g, r, *res, meta)
+          for n, g, r, res in zip(names, glist, r_ref_values, out)}
   if refine is not None:
     from ftm_jax.maps.refine import refine_built  # not at the top: maps.refine imports this module
     maps = refine_built(hand, maps, refine)

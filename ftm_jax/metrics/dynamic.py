@@ -18,10 +18,6 @@ from ftm_jax.geometry import linalg
 from ftm_jax.geometry import zonotope as zt
 
 
-def _as_float(x):
-  return jnp.asarray(x, dtype=jnp.result_type(float))
-
-
 def acceleration_map(jac, mass):
   """``J M^{-1}`` (3, m, *batch) for an SPD mass matrix (m, m, *batch), by an unrolled Cholesky
   solve."""
@@ -38,13 +34,13 @@ def acceleration_radius_batched(jac, mass, coupling, f_min, f_max, *, bias=None)
 def check_inputs(jac, mass, coupling, bias=None):
   """Floating-point copies of one configuration's (3, m) J, (m, m) M, (m, n) C and optional (m,)
   bias, with their shapes checked (shared by the exact and the LP path)."""
-  jac, mass, coupling = _as_float(jac), _as_float(mass), _as_float(coupling)
+  jac, mass, coupling = linalg.as_float(jac), linalg.as_float(mass), linalg.as_float(coupling)
   chex.assert_rank([jac, mass, coupling], 2)
   chex.assert_axis_dimension(jac, 0, 3)
   chex.assert_shape(mass, (jac.shape[1], jac.shape[1]))
   chex.assert_equal(coupling.shape[0], jac.shape[1])
   if bias is not None:
-    bias = _as_float(bias)
+    bias = linalg.as_float(bias)
     chex.assert_shape(bias, (jac.shape[1],))
   return jac, mass, coupling, bias
 

@@ -29,10 +29,6 @@ from ftm_jax.geometry import zonotope as zt
 MODELS = ("projection", "equilibrium")
 
 
-def _as_float(x):
-  return jnp.asarray(x, dtype=jnp.result_type(float))
-
-
 def _thin_qr(jac: jnp.ndarray):
   """Unrolled thin QR ``J^T = Q R`` of a (3, m, *batch) J by Gram-Schmidt applied twice.
 
@@ -99,7 +95,7 @@ def _check(jac, coupling, directions):
 
 def torque_facets(coupling, f_min, f_max) -> zt.HalfSpaces:
   """Facets of the (unbiased) torque zonotope ``P_tau = C [f_min, f_max]^n`` in R^m (eq. 13)."""
-  return zt.facets(zt.box_zonotope(_as_float(coupling), f_min, f_max))
+  return zt.facets(zt.box_zonotope(linalg.as_float(coupling), f_min, f_max))
 
 
 def peak_forces_batched(jac, coupling, f_min, f_max, directions, *, model="projection", bias=None):
@@ -178,10 +174,10 @@ def peak_forces(jac, coupling, f_min, f_max, directions, *, model: str = "projec
                                       general.tendon_polytope(n, f_min, f_max, constraints),
                                       directions, model=model, bias=bias)
     return (res.forces, res.hit) if with_hit else res.forces
-  jac, coupling, directions = _as_float(jac), _as_float(coupling), _as_float(directions)
+  jac, coupling, directions = linalg.as_float(jac), linalg.as_float(coupling), linalg.as_float(directions)
   _check(jac, coupling, directions)
   if bias is not None:
-    bias = _as_float(bias)
+    bias = linalg.as_float(bias)
     chex.assert_shape(bias, (jac.shape[1],))
   forces, hit = peak_forces_batched(jac, coupling, f_min, f_max, directions, model=model, bias=bias)
   return (forces, hit) if with_hit else forces
@@ -190,7 +186,7 @@ def peak_forces(jac, coupling, f_min, f_max, directions, *, model: str = "projec
 def weighted_mean(values, weights):
   """``sum_i w_i v_i / sum_i w_i`` over the leading axis of values (r, *batch): eq. 17's ``1/||w||``
   read as the L1 norm (NOTES.md)."""
-  weights = linalg.pad_batch(_as_float(weights), 1, jnp.ndim(values) - 1)
+  weights = linalg.pad_batch(linalg.as_float(weights), 1, jnp.ndim(values) - 1)
   return linalg.sum_leading(weights * values) / jnp.sum(weights, axis=0)
 
 
@@ -220,14 +216,14 @@ def force_index(jac, coupling, f_min, f_max, directions, weights, *, model: str 
   References:
     Li et al. 2024, eqs. 16-17.
   """
-  weights = _as_float(weights)
+  weights = linalg.as_float(weights)
   chex.assert_rank(weights, 1)
   chex.assert_equal(weights.shape[0], jnp.shape(directions)[0])
   if method == "surface" and constraints is not None:
     raise ValueError("method='surface' needs box tendon limits (no constraints)")
   if method == "surface":
     from ftm_jax.metrics import surface  # imported here: surface imports this module
-    return surface.mean_peak_force_surface(jac, coupling, f_min, f_max, _as_float(directions)[0],
+    return surface.mean_peak_force_surface(jac, coupling, f_min, f_max, linalg.as_float(directions)[0],
                                            model=model, bias=bias).mean
   if method != "directions":
     raise ValueError(f"method must be 'directions' (eq. 17) or 'surface' (eq. 16), got {method!r}")

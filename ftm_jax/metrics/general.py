@@ -169,10 +169,6 @@ class ConstraintCheck(NamedTuple):
   force: np.ndarray | None
 
 
-def _float(x):
-  return jnp.asarray(x, dtype=jnp.result_type(float))
-
-
 def tendon_polytope(num_tendons: int, f_min, f_max, constraints=None) -> TendonPolytope:
   """The :class:`TendonPolytope` of box limits and optional shared-actuator rows ``(A, b)``.
 
@@ -185,13 +181,13 @@ def tendon_polytope(num_tendons: int, f_min, f_max, constraints=None) -> TendonP
   Returns:
     The polytope, arrays in the default float dtype.
   """
-  f_min = jnp.broadcast_to(_float(f_min), (num_tendons,))
-  f_max = jnp.broadcast_to(_float(f_max), (num_tendons,))
+  f_min = jnp.broadcast_to(linalg.as_float(f_min), (num_tendons,))
+  f_max = jnp.broadcast_to(linalg.as_float(f_max), (num_tendons,))
   if constraints is None:
     a, b = jnp.zeros((0, num_tendons), f_min.dtype), jnp.zeros((0,), f_min.dtype)
   else:
     a, b = constraints
-    a, b = _float(a), _float(b)
+    a, b = linalg.as_float(a), linalg.as_float(b)
     chex.assert_rank([a, b], [2, 1])
     chex.assert_shape(a, (b.shape[0], num_tendons))
   return TendonPolytope(a, b, f_min, f_max)
@@ -425,11 +421,11 @@ def peak_forces_general(jac, coupling, limits: TendonPolytope, directions, *,
   References:
     Li et al. 2024, eqs. 14 and 17.
   """
-  jac, coupling, directions = _float(jac), _float(coupling), _float(directions)
+  jac, coupling, directions = linalg.as_float(jac), linalg.as_float(coupling), linalg.as_float(directions)
   force._check(jac, coupling, directions)
   chex.assert_equal(limits.f_min.shape[-1], coupling.shape[1])
   if bias is not None:
-    bias = _float(bias)
+    bias = linalg.as_float(bias)
     chex.assert_shape(bias, (jac.shape[1],))
   return peak_forces_general_batched(jac, coupling, limits, directions, model=model, bias=bias,
                                      iterations=iterations, tol=tol)
@@ -444,7 +440,7 @@ def force_index_general(jac, coupling, limits: TendonPolytope, directions, weigh
     ``IndexLP(value, converged)``: FI in newtons (missed directions contribute 0) and whether every
     direction's LP finished.
   """
-  weights = _float(weights)
+  weights = linalg.as_float(weights)
   chex.assert_rank(weights, 1)
   chex.assert_equal(weights.shape[0], jnp.shape(directions)[0])
   pf = peak_forces_general(jac, coupling, limits, directions, model=model, bias=bias,
@@ -561,7 +557,7 @@ def support_general(gen, offset, limits: TendonPolytope, normals, *,
   Returns:
     ``IndexLP(value (r,), converged (r,))``; value 0 where not optimal (F empty: converged True).
   """
-  gen, offset, normals = _float(gen), _float(offset), _float(normals)
+  gen, offset, normals = linalg.as_float(gen), linalg.as_float(offset), linalg.as_float(normals)
   chex.assert_rank([gen, offset, normals], [2, 1, 2])
   dtype = gen.dtype
   limits = _limits_for(limits, dtype)

@@ -75,6 +75,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ftm_jax.geometry import linalg
 from ftm_jax.geometry import zonotope as zt
 from ftm_jax.metrics import force
 
@@ -133,10 +134,6 @@ class DirectionEstimate(NamedTuple):
   area: jnp.ndarray
   forces: jnp.ndarray
   offsets: jnp.ndarray
-
-
-def _as_float(x):
-  return jnp.asarray(x, dtype=jnp.result_type(float))
 
 
 def _cross(a, b):
@@ -355,7 +352,7 @@ def surface_integrals(jac, coupling, f_min, f_max, fmv, *, orders=(16, 8), model
   Returns:
     A :class:`SurfaceIntegrals` with one entry per order.
   """
-  jac, coupling, fmv = _as_float(jac), _as_float(coupling), _as_float(fmv)
+  jac, coupling, fmv = linalg.as_float(jac), linalg.as_float(coupling), linalg.as_float(fmv)
   _check(jac, coupling, fmv)
   if model not in force.MODELS:
     raise ValueError(f"model must be one of {force.MODELS}, got {model!r}")
@@ -363,7 +360,7 @@ def surface_integrals(jac, coupling, f_min, f_max, fmv, *, orders=(16, 8), model
     raise ValueError("eq. 16 is implemented for the projection model (eq. 14); the equilibrium set "
                      "is a zonotope (and equal to it) only for m = 3")
   if bias is not None:
-    bias = _as_float(bias)
+    bias = linalg.as_float(bias)
     chex.assert_shape(bias, (jac.shape[1],))
   qt, r, ok = force._thin_qr(jac)
   p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
@@ -450,8 +447,8 @@ def surface_mean_from_directions(jac, coupling, f_min, f_max, directions, weight
   References:
     Li et al. 2024, eqs. 16-17.
   """
-  jac, coupling = _as_float(jac), _as_float(coupling)
-  directions, weights = _as_float(directions), _as_float(weights)
+  jac, coupling = linalg.as_float(jac), linalg.as_float(coupling)
+  directions, weights = linalg.as_float(directions), linalg.as_float(weights)
   chex.assert_rank([jac, coupling, directions, weights], [2, 2, 2, 1])
   chex.assert_equal(weights.shape[0], directions.shape[0])
   qt, r, ok = force._thin_qr(jac)
