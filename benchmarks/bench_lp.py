@@ -8,7 +8,7 @@ as in :mod:`benchmarks.bench_metrics` (fixed by ``--seed``). Per configuration: 
 Cases (all in this process, one after the other; compile time reported apart, ``compile_s``):
 
 * ``exact/box``: ``jit(vmap(peak_forces + acceleration_radius))``, the exact zonotope path;
-* ``lp/box`` and ``lp/shared``: the LP path (:mod:`ftm_jax.metrics.general`, trailing-batch
+* ``lp/box`` and ``lp/shared``: the LP path (:mod:`ftm_jax.metrics.lp_path`, trailing-batch
   functions, ``lpm.DEFAULT_ITERATIONS`` interior-point iterations; R from 24 rays x 3 rounds), on the
   box and on the box plus the shared-motor row ``f1 + f5 <= 100 N`` (assets/examples/
   shared_actuator_index.toml);
@@ -77,7 +77,8 @@ def main(args) -> list:
 
   import ftm_jax
   from ftm_jax.geometry import lp as lpm
-  from ftm_jax.metrics import general, presets
+  from ftm_jax.geometry import rays
+  from ftm_jax.metrics import lp_path, presets
 
   started, load_start = common.utc_now(), common.load_average()
   spec = presets.paper_finger_spec("index", [-0.3] * 4, [1.5] * 4)  # joint limits unused
@@ -96,12 +97,12 @@ def main(args) -> list:
     return z, ftm_jax.metrics.dynamic.acceleration_radius_batched(jac, mass, c, lo, hi)
 
   def lp_fn(cons):
-    lim = general.tendon_polytope(8, lo, hi, cons)
+    lim = lp_path.tendon_polytope(8, lo, hi, cons)
 
     @jax.jit
     def run(jac, mass):
-      pf = general.peak_forces_general_batched(jac, c, lim, dirs)
-      ra = general.acceleration_radius_general_batched(jac, mass, c, lim)
+      pf = lp_path.peak_forces_batched(jac, c, lim, dirs)
+      ra = lp_path.acceleration_radius_batched(jac, mass, c, lim)
       return pf.forces, ra.radius, pf.converged, ra.converged
     return run
 
@@ -124,8 +125,8 @@ def main(args) -> list:
       "shared_radius_converged_fraction": float(np.mean(results["lp/shared"][3])),
   }
   print("LP vs exact on box:", agree, flush=True)
-  rays = general.sphere_directions(general.RADIUS_DIRECTIONS)
-  rays = np.concatenate([rays] * (1 + general.RADIUS_REFINE))
+  rays = rays.sphere_directions(rays.RADIUS_DIRECTIONS)
+  rays = np.concatenate([rays] * (1 + rays.RADIUS_REFINE))
   k = min(args.highs_sample, args.batch)
   for name, cons in (("highs/box", None), ("highs/shared", SHARED)):
     t0 = time.perf_counter()
@@ -140,8 +141,8 @@ def main(args) -> list:
     print(name, f"{1 / per:.4g} configs/s (sample of {k}, scaled)", flush=True)
   payload = {**common.header(NAME, args, [], started, load_start),
              "settings": {"batch": args.batch, "iterations": lpm.DEFAULT_ITERATIONS,
-                          "radius_directions": general.RADIUS_DIRECTIONS,
-                          "radius_refine": general.RADIUS_REFINE, "shared": SHARED},
+                          "radius_directions": rays.RADIUS_DIRECTIONS,
+                          "radius_refine": rays.RADIUS_REFINE, "shared": SHARED},
              "cases": cases, "agreement": agree}
   path = common.write_result(NAME, "cpu", common.dtype_tag(args.x64), payload)
   print("wrote", path)

@@ -2,8 +2,8 @@
 
 The matrices ftm_jax meets per configuration are tiny (3x3 Gram matrices, m x m finger mass matrices
 with m <= 7). Batched LAPACK custom calls for such sizes are slow under ``vmap`` and, fused with MJX
-kinematics on XLA:CPU, have been seen to hang (``NOTES.md``); tiny batched ``dot_general``s are slow
-too. Everything here is elementwise arithmetic over Python loops of static size.
+kinematics on XLA:CPU, have been seen to hang (``docs/conventions.md``, "XLA on CPU"); tiny batched
+``dot_general``s are slow too. Everything here is elementwise arithmetic over Python loops of static size.
 
 Layout: a matrix argument is ``(p, q, *batch)`` - the matrix axes first, any batch axes after them
 ("structure of arrays"). For a single matrix that is the usual ``(p, q)``; with a trailing batch the
@@ -19,6 +19,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import jax
 import jax.numpy as jnp
 
 
@@ -50,18 +51,29 @@ def sum_leading(x: jnp.ndarray) -> jnp.ndarray:
   ``tests/geometry/test_linalg.py``). Explicit adds avoid the reduce, fuse into one elementwise loop,
   and are as fast for the small static sizes used here.
   """
-  total = x[0]
-  for i in range(1, x.shape[0]):
-    total = total + x[i]
-  return total
+  return fold(jnp.add, x)
 
 
 def prod_leading(x: jnp.ndarray) -> jnp.ndarray:
   """Product over the leading axis as an explicit chain of multiplies (see :func:`sum_leading`)."""
-  total = x[0]
-  for i in range(1, x.shape[0]):
-    total = total * x[i]
-  return total
+  return fold(jnp.multiply, x)
+
+
+def fold(op, x: jnp.ndarray, axis: int = 0, empty=0.0) -> jnp.ndarray:
+  """Reduce axis ``axis`` of x with a chain of elementwise ``op`` (no XLA reduce; see
+  :func:`sum_leading`); ``empty`` fills the result of a zero-length axis."""
+  if x.shape[axis] == 0:
+    return jnp.full(x.shape[:axis] + x.shape[axis + 1:], empty, x.dtype)
+  part = lambda i: jax.lax.index_in_dim(x, i, axis, keepdims=False)
+  out = part(0)
+  for i in range(1, x.shape[axis]):
+    out = op(out, part(i))
+  return out
+
+
+def norm_leading(v: jnp.ndarray) -> jnp.ndarray:
+  """Euclidean norm over the leading (structure) axis."""
+  return jnp.sqrt(sum_leading(v * v))
 
 
 def matmul(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
@@ -101,41 +113,57 @@ def adjugate3(a: jnp.ndarray) -> jnp.ndarray:
   return jnp.stack([jnp.stack(r, axis=0) for r in rows], axis=0)
 
 
-def cholesky(a: jnp.ndarray) -> jnp.ndarray:
-  """Lower Cholesky factor L of an SPD (m, m, *batch) matrix, ``L L^T = a``, unrolled over m."""
+def cholesky(a: jnp.ndarray, *, reg=None, stack: bool = True):
+  """Lower Cholesky factor L of an SPD (m, m, *batch) matrix, ``L L^T = a``, unrolled over m.
+
+  Args:
+    a: (m, m, *batch) symmetric positive definite matrix.
+    reg: optional pivot regularisation: the factor of ``a + reg I`` with every pivot floored at
+      ``sqrt(reg)`` (for normal matrices that lose rank, as in :mod:`ftm_jax.geometry.lp`).
+    stack: return L as one (m, m, *batch) array (default), or as nested lists ``L[i][j]`` of
+      (*batch) arrays for ``j <= i`` (what an unrolled solve reads; no stacking copies).
+
+  Returns:
+    L, in either form; :func:`cho_solve` takes both.
+  """
   m = a.shape[0]
   el: list[list] = [[None] * m for _ in range(m)]
   for j in range(m):
-    s = a[j, j]
+    s = a[j, j] if reg is None else a[j, j] + reg
     for k in range(j):
-      s = s - el[j][k] ** 2
-    d = jnp.sqrt(s)
+      s = s - el[j][k] * el[j][k]
+    d = jnp.sqrt(s) if reg is None else jnp.sqrt(jnp.maximum(s, reg))
     el[j][j] = d
     for i in range(j + 1, m):
       s = a[i, j]
       for k in range(j):
         s = s - el[i][k] * el[j][k]
       el[i][j] = s / d
+  if not stack:
+    return el
   zero = jnp.zeros_like(a[0, 0])
   return jnp.stack([jnp.stack([el[i][j] if j <= i else zero for j in range(m)], axis=0)
                     for i in range(m)], axis=0)
 
 
-def cho_solve(l: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-  """Solve ``(L L^T) x = b`` for x; L (m, m, *batch) from :func:`cholesky`, b (m, p, *batch)."""
-  m = l.shape[0]
+def cho_solve(l, b: jnp.ndarray) -> jnp.ndarray:
+  """Solve ``(L L^T) x = b`` for x; L from :func:`cholesky` (an (m, m, *batch) array or nested
+  lists), b (m, ...) with the batch of L trailing."""
+  m = len(l)
+  if m == 0:
+    return b
   y = [None] * m
   for i in range(m):
     s = b[i]
     for k in range(i):
-      s = s - l[i, k] * y[k]
-    y[i] = s / l[i, i]
+      s = s - l[i][k] * y[k]
+    y[i] = s / l[i][i]
   x = [None] * m
   for i in reversed(range(m)):
     s = y[i]
     for k in range(i + 1, m):
-      s = s - l[k, i] * x[k]
-    x[i] = s / l[i, i]
+      s = s - l[k][i] * x[k]
+    x[i] = s / l[i][i]
   return jnp.stack(x, axis=0)
 
 
@@ -143,6 +171,66 @@ def spd_solve(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
   """Solve ``a x = b`` for SPD ``a`` (m, m, *batch) and ``b`` (m, p, *batch)."""
   nb = max(nbatch(a, 2), nbatch(b, 2))
   return cho_solve(cholesky(pad_batch(a, 2, nb)), pad_batch(b, 2, nb))
+
+
+def thin_qr(jac: jnp.ndarray):
+  """Unrolled thin QR ``J^T = Q R`` of a (3, m, *batch) J by Gram-Schmidt applied twice.
+
+  Returns:
+    ``(qt, r, ok)``: ``qt = Q^T`` (3, m, *batch) with orthonormal rows (a row is 0 where J has no
+    component beyond the previous rows), ``r`` (3, 3, *batch) upper triangular, and ``ok`` (*batch)
+    False where ``J J^T`` is singular to working precision
+    (``det(J J^T) = det(R)^2 <= 10 eps (tr(J J^T)/3)^3``). Everything stays finite, with finite
+    derivatives, also for rank-deficient J.
+
+  References:
+    Giraud, Langou, Rozloznik, "The loss of orthogonality in the Gram-Schmidt orthogonalization
+    process", Comput. Math. Appl. 50, 2005 ("twice is enough").
+  """
+  eps = jnp.finfo(jac.dtype).eps
+  sq_norm = sum_leading(sum_leading(jac * jac))  # tr(J J^T)
+  zero = jnp.zeros(jac.shape[2:], jac.dtype)
+  q, r = [], [[zero] * 3 for _ in range(3)]  # row k of J = sum_j r[j][k] q_j
+  for k in range(3):
+    v = jac[k]
+    coef = [zero] * k
+    for _ in range(2):  # "twice is enough": Q orthonormal to working precision
+      for j in range(k):
+        c = sum_leading(q[j] * v)
+        v = v - c * q[j]
+        coef[j] = coef[j] + c
+    n2 = sum_leading(v * v)
+    pos = n2 > 100.0 * eps * eps * sq_norm  # more than rounding noise
+    nrm = jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
+    q.append(jnp.where(pos, v, 0.0) / jnp.where(pos, nrm, 1.0))
+    for j in range(k):
+      r[j][k] = coef[j]
+    r[k][k] = nrm
+  det = (r[0][0] * r[1][1] * r[2][2]) ** 2
+  ok = det > 10.0 * eps * (sq_norm / 3.0) ** 3
+  return jnp.stack(q), jnp.stack([jnp.stack(row) for row in r]), ok
+
+
+def pinv_transpose(jac: jnp.ndarray):
+  """``J^{+T} = (J J^T)^{-1} J = R^{-1} Q^T`` for a full-row-rank (3, m, *batch) J, from
+  ``J^T = Q R`` (:func:`thin_qr`).
+
+  The QR route keeps the error at ~``cond(J) eps``; inverting ``J J^T`` would square the condition
+  number (relative errors ~1e-7 at ``cond(J) = 1e5`` in float64).
+
+  Args:
+    jac: (3, m, *batch) translational Jacobian.
+
+  Returns:
+    ``(A, ok)``: A (3, m, *batch) with ``A^T = J^+``, and ``ok`` (*batch) False where ``J J^T`` is
+    singular to working precision; A is then finite but meaningless.
+  """
+  qt, r, ok = thin_qr(jac)
+  diag = [jnp.where(ok, r[k, k], 1.0) for k in range(3)]
+  a2 = qt[2] / diag[2]  # back substitution for R A = Q^T
+  a1 = (qt[1] - r[1, 2] * a2) / diag[1]
+  a0 = (qt[0] - r[0, 1] * a1 - r[0, 2] * a2) / diag[0]
+  return jnp.stack([a0, a1, a2]), ok
 
 
 # --- unbatched helpers for the R^m facets of the torque zonotope (built once per finger) ------------

@@ -150,71 +150,16 @@ class LPSolution(NamedTuple):
 
 # ------------------------------------------------------- structure-axis helpers (explicit, no reduce)
 
-def _part(x, axis, i):
-  return jax.lax.index_in_dim(x, i, axis, keepdims=False)
-
-
-def _fold(op, x, axis=0, empty=0.0):
-  """Reduce axis ``axis`` of x with a chain of elementwise ``op`` (no XLA reduce: see
-  :func:`ftm_jax.geometry.linalg.sum_leading`); ``empty`` fills a zero-length axis."""
-  if x.shape[axis] == 0:
-    shape = x.shape[:axis] + x.shape[axis + 1:]
-    return jnp.full(shape, empty, x.dtype)
-  out = _part(x, axis, 0)
-  for i in range(1, x.shape[axis]):
-    out = op(out, _part(x, axis, i))
-  return out
-
-
 def _sum(x, axis=0):
-  return _fold(jnp.add, x, axis)
+  return linalg.fold(jnp.add, x, axis)
 
 
 def _amax(v):
-  return _fold(jnp.maximum, jnp.abs(v))
+  return linalg.fold(jnp.maximum, jnp.abs(v))
 
 
 def _dot(u, v):
   return _sum(u * v)
-
-
-def _cholesky(nm, reg):
-  """Lower Cholesky factor of ``nm + reg I`` for nm (M, M, B), as nested lists of (B,) arrays,
-  unrolled, with a pivot floor ``reg`` (the normal matrix is singular where A loses rank)."""
-  m = nm.shape[0]
-  el = [[None] * m for _ in range(m)]
-  for j in range(m):
-    d = nm[j, j] + reg
-    for k in range(j):
-      d = d - el[j][k] * el[j][k]
-    d = jnp.sqrt(jnp.maximum(d, reg))
-    el[j][j] = d
-    for i in range(j + 1, m):
-      v = nm[i, j]
-      for k in range(j):
-        v = v - el[i][k] * el[j][k]
-      el[i][j] = v / d
-  return el
-
-
-def _cho_solve(el, r):
-  """Solve ``L L^T v = r`` for r (M, B) with the factor of :func:`_cholesky`."""
-  m = len(el)
-  if m == 0:
-    return r
-  y = [None] * m
-  for i in range(m):
-    v = r[i]
-    for k in range(i):
-      v = v - el[i][k] * y[k]
-    y[i] = v / el[i][i]
-  x = [None] * m
-  for i in reversed(range(m)):
-    v = y[i]
-    for k in range(i + 1, m):
-      v = v - el[k][i] * x[k]
-    x[i] = v / el[i][i]
-  return jnp.stack(x)
 
 
 # ------------------------------------------------------------------------------------------ solver
@@ -245,7 +190,7 @@ def _scale(c, a, b, lo, up) -> _Scaled:
   width = jnp.maximum(up - lo, eps * (1.0 + jnp.abs(lo) + jnp.abs(up)))
   aw = a * width[None]
   bw = b - _ax(a, lo)
-  rmax = _fold(jnp.maximum, jnp.abs(aw), axis=1) if a.shape[0] else jnp.zeros(b.shape, dtype)
+  rmax = linalg.fold(jnp.maximum, jnp.abs(aw), axis=1) if a.shape[0] else jnp.zeros(b.shape, dtype)
   row = jnp.where(rmax > tiny, 1.0 / jnp.where(rmax > tiny, rmax, 1.0), 1.0)
   cw = c * width
   cmax = _amax(cw)
@@ -300,7 +245,7 @@ def _residuals(p: _Scaled, st: _State, tol):
 def _ratio(v, dv):
   """Largest step ``alpha`` with ``v + alpha dv >= 0`` (inf if none binds), over the leading axis."""
   r = jnp.where(dv < 0, -v / jnp.where(dv < 0, dv, -1.0), jnp.inf)
-  return _fold(jnp.minimum, r, empty=jnp.inf) if r.ndim > 1 else r
+  return linalg.fold(jnp.minimum, r, empty=jnp.inf) if r.ndim > 1 else r
 
 
 def _alpha(st, d):
@@ -327,10 +272,10 @@ def _iterate(p: _Scaled, st: _State, tol) -> _State:
     # variables strictly inside their bounds), and float32 needs the floor per row
     nm = _sum(p.a[:, None] * (p.a * theta[None])[None], axis=2)  # (M, M, B)
     diag = jnp.stack([nm[i, i] for i in range(m)])
-    dmax = _fold(jnp.maximum, diag)
+    dmax = linalg.fold(jnp.maximum, diag)
     js = 1.0 / jnp.sqrt(jnp.maximum(diag, jnp.finfo(dtype).eps * dmax + tiny))
-    el = _cholesky(nm * js[:, None] * js[None], 10.0 * jnp.finfo(dtype).eps)
-    solve_n = lambda r: js * _cho_solve(el, js * r)
+    el = linalg.cholesky(nm * js[:, None] * js[None], reg=10.0 * jnp.finfo(dtype).eps, stack=False)
+    solve_n = lambda r: js * linalg.cho_solve(el, js * r)
   else:
     solve_n = lambda r: r
   g = p.c - zw
@@ -381,7 +326,7 @@ def _iterate(p: _Scaled, st: _State, tol) -> _State:
   finite = jnp.isfinite(alpha) & (new[5] > 0)
   for v in new:
     ok = jnp.isfinite(v)
-    finite = finite & (_fold(jnp.logical_and, ok, empty=True) if v.ndim > 1 else ok)
+    finite = finite & (linalg.fold(jnp.logical_and, ok, empty=True) if v.ndim > 1 else ok)
   keep = done | ~finite
   old = (x, w, s, z, y, tau, kap)
   sel = [jnp.where(keep, o, nv) for o, nv in zip(old, new)]

@@ -7,9 +7,9 @@ from ftm_jax.metrics import presets
 from ftm_jax.metrics.composite import Assessment, assess, assess_batch, fingertip_manipulability
 from ftm_jax.metrics.directions import (PAPER_DIRECTIONS, PAPER_WEIGHTS, hemisphere_directions,
                                         rotate_directions, rotation_between)
-from ftm_jax.metrics.dynamic import (acceleration_map, acceleration_radius,
-                                     dynamic_manipulability_index)
-from ftm_jax.metrics.force import peak_forces, force_index, pinv_transpose, torque_facets
+from ftm_jax.metrics.dynamic import acceleration_map, dynamic_manipulability_index
+from ftm_jax.metrics.force import pinv_transpose, torque_facets
+from ftm_jax.metrics.front import acceleration_radius, force_index, peak_forces
 from ftm_jax.metrics.joint_limits import joint_limit_index, joint_penalty
 from ftm_jax.metrics.spec import FingerSpec
 from ftm_jax.metrics.surface import mean_peak_force_surface, surface_integrals

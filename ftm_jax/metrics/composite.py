@@ -12,7 +12,7 @@ import chex
 import jax.numpy as jnp
 
 from ftm_jax.geometry import linalg
-from ftm_jax.metrics import dynamic, force, general, joint_limits
+from ftm_jax.metrics import force, front, joint_limits
 from ftm_jax.metrics.spec import FingerSpec
 
 
@@ -74,16 +74,15 @@ def assess(spec: FingerSpec, jac, mass, q, *, bias=None, model: str = "projectio
 def _assess_trailing(spec, jac, mass, q, bias, model):
   dt = jnp.result_type(float)
   c = jnp.asarray(spec.coupling, dt)
-  if getattr(spec, "constraints", None) is not None:  # shared actuators: the LP path
-    z, hit, fi, radius = general.assess_trailing(spec, jac, mass, bias, model)
-  else:
-    z, hit = force.peak_forces_batched(jnp.asarray(jac, dt), c, spec.f_min, spec.f_max,
-                                       jnp.asarray(spec.directions, dt), model=model, bias=bias)
-    fi = force.weighted_mean(z, spec.weights)
-    radius = dynamic.acceleration_radius_batched(jnp.asarray(jac, dt), jnp.asarray(mass, dt), c,
-                                                 spec.f_min, spec.f_max, bias=bias)
+  jac, mass = jnp.asarray(jac, dt), jnp.asarray(mass, dt)
+  bias = None if bias is None else jnp.asarray(bias, dt)
+  z, hit = front.peak_forces_trailing(jac, c, spec.f_min, spec.f_max,
+                                      jnp.asarray(spec.directions, dt), model=model, bias=bias,
+                                      constraints=spec.constraints)
+  radius = front.acceleration_radius_trailing(jac, mass, c, spec.f_min, spec.f_max, bias=bias,
+                                              constraints=spec.constraints)
   jli = linalg.prod_leading(joint_limits.joint_penalty(jnp.asarray(q, dt), spec.q_min, spec.q_max))
-  return Assessment(z, hit, fi, radius, jli)
+  return Assessment(z, hit, force.weighted_mean(z, spec.weights), radius, jli)
 
 
 def assess_batch(spec: FingerSpec, jac, mass, q, *, bias=None,

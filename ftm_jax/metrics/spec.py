@@ -12,6 +12,7 @@ import jax
 import numpy as np
 
 from ftm_jax.errors import FtmError
+from ftm_jax.metrics import lp_path
 
 ACTUATIONS = ("tendon", "torque")
 _FIELDS = ("coupling", "f_min", "f_max", "fmv", "directions", "weights", "q_min", "q_max")
@@ -70,7 +71,7 @@ def _constraints(value, c, fmin, fmax, source, finger):
 
   The set ``F = {f : A f <= b, f_min <= f <= f_max}`` must hold a tendon force, and zero joint
   torque must stay strictly inside ``C F``; both are decided in float64 by the LP of
-  :func:`ftm_jax.metrics.general.check_constraints`.
+  :func:`ftm_jax.metrics.lp_path.check_constraints`.
   """
   n = c.shape[1]
   if not isinstance(value, (tuple, list)) or len(value) != 2:
@@ -92,8 +93,7 @@ def _constraints(value, c, fmin, fmax, source, finger):
           source, finger)
   if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
     _fail("expected finite numbers", "constraints", source, finger)
-  from ftm_jax.metrics import general  # imported here: only specs with constraints need the LP
-  chk = general.check_constraints(c, fmin, fmax, a, b)
+  chk = lp_path.check_constraints(c, fmin, fmax, a, b)
   if chk.status == "empty":
     _fail("no tendon force satisfies A f <= b within [f_min, f_max]: the constraint set is empty",
           "constraints", source, finger)
@@ -124,7 +124,7 @@ class FingerSpec:
   an antagonistic pair, a force budget): the tendon forces then lie in the polytope
   ``F = {f : A f <= b, f_min <= f <= f_max}``, which must hold a tendon force and keep zero joint
   torque strictly inside ``C F`` (checked by LP in float64), and the metrics use the LP path
-  (:mod:`ftm_jax.metrics.general`).
+  (:mod:`ftm_jax.metrics.lp_path`).
 
   Args:
     coupling: (m, n) coupling matrix, moment arms in metres (flexors > 0, extensors < 0).

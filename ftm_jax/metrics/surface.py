@@ -362,7 +362,7 @@ def surface_integrals(jac, coupling, f_min, f_max, fmv, *, orders=(16, 8), model
   if bias is not None:
     bias = linalg.as_float(bias)
     chex.assert_shape(bias, (jac.shape[1],))
-  qt, r, ok = force._thin_qr(jac)
+  qt, r, ok = linalg.thin_qr(jac)
   p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
   w = zt.linear_image(qt, p_tau)  # W = Q^T P_tau; P = R^{-1} W
   diag = [jnp.where(ok, r[k, k], 1.0) for k in range(3)]  # J^{+T} = R^{-1} Q^T (back substitution)
@@ -451,7 +451,7 @@ def surface_mean_from_directions(jac, coupling, f_min, f_max, directions, weight
   directions, weights = linalg.as_float(directions), linalg.as_float(weights)
   chex.assert_rank([jac, coupling, directions, weights], [2, 2, 2, 1])
   chex.assert_equal(weights.shape[0], directions.shape[0])
-  qt, r, ok = force._thin_qr(jac)
+  qt, r, ok = linalg.thin_qr(jac)
   p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
   h = zt.facets(zt.linear_image(qt, p_tau))  # facets of W
   rd = directions @ r.T  # rows R d_i

@@ -1,4 +1,4 @@
-"""General tendon-force constraints (ftm_jax.metrics.general): the LP path.
+"""General tendon-force constraints (ftm_jax.metrics.lp_path): the LP path.
 
 * Box limits (no extra rows): the LP path equals the exact zonotope path (peak forces of both models,
   FI, R(P_acc)) to 1e-6 relative in float64 on 1,000 random fingers (4 joints, 8 tendons, a fifth with
@@ -30,7 +30,8 @@ from scipy.optimize import linprog
 
 import ftm_jax
 from ftm_jax.errors import FtmError
-from ftm_jax.metrics import general as g
+from ftm_jax.geometry import rays
+from ftm_jax.metrics import lp_path as g
 
 sys.path.insert(0, str(Path(__file__).parent))
 import ftm_lp_oracle as o  # noqa: E402
@@ -56,9 +57,9 @@ def _fingers(rng, count, bias_scale=0.05):
 
 def _lp_metrics(jac, mass, c, lo, hi, d, bias, a, b, iterations=30):
   lim = g.TendonPolytope(a, b, lo, hi)
-  pp = g.peak_forces_general(jac, c, lim, d, model="projection", bias=bias, iterations=iterations)
-  pe = g.peak_forces_general(jac, c, lim, d, model="equilibrium", bias=bias, iterations=iterations)
-  ra = g.acceleration_radius_general(jac, mass, c, lim, bias=bias, iterations=iterations)
+  pp = g.peak_forces_batched(jac, c, lim, d, model="projection", bias=bias, iterations=iterations)
+  pe = g.peak_forces_batched(jac, c, lim, d, model="equilibrium", bias=bias, iterations=iterations)
+  ra = g.acceleration_radius_batched(jac, mass, c, lim, bias=bias, iterations=iterations)
   return pp, pe, ra
 
 
@@ -233,7 +234,7 @@ def test_general_ray_lengths_equal_highs(general):
   """The ray LP behind R, along arbitrary directions, against HiGHS."""
   jac, mass, c, lo, hi, _, bias = general["data"]
   rng = np.random.default_rng(5)
-  solve = jax.jit(lambda *a: g._ray_solve(*a, 30, None)[:3])  # one compile for the three cases
+  solve = jax.jit(lambda *a: rays.shoot(*a, iterations=30)[:3])  # one compile for the three cases
   with jax.enable_x64(True):
     for k in range(3):
       jm = np.linalg.solve(mass[k], jac[k].T).T
