@@ -77,7 +77,7 @@ def main(args) -> list:
 
   import ftm_jax
   from ftm_jax.geometry import lp as lpm
-  from ftm_jax.geometry import rays
+  from ftm_jax.geometry import rays as geometry_rays
   from ftm_jax.metrics import lp_path, presets
 
   started, load_start = common.utc_now(), common.load_average()
@@ -125,8 +125,8 @@ def main(args) -> list:
       "shared_radius_converged_fraction": float(np.mean(results["lp/shared"][3])),
   }
   print("LP vs exact on box:", agree, flush=True)
-  rays = rays.sphere_directions(rays.RADIUS_DIRECTIONS)
-  rays = np.concatenate([rays] * (1 + rays.RADIUS_REFINE))
+  rays = geometry_rays.sphere_directions(geometry_rays.RADIUS_DIRECTIONS)
+  rays = np.concatenate([rays] * (1 + geometry_rays.RADIUS_REFINE))
   k = min(args.highs_sample, args.batch)
   for name, cons in (("highs/box", None), ("highs/shared", SHARED)):
     t0 = time.perf_counter()
@@ -141,8 +141,8 @@ def main(args) -> list:
     print(name, f"{1 / per:.4g} configs/s (sample of {k}, scaled)", flush=True)
   payload = {**common.header(NAME, args, [], started, load_start),
              "settings": {"batch": args.batch, "iterations": lpm.DEFAULT_ITERATIONS,
-                          "radius_directions": rays.RADIUS_DIRECTIONS,
-                          "radius_refine": rays.RADIUS_REFINE, "shared": SHARED},
+                          "radius_directions": geometry_rays.RADIUS_DIRECTIONS,
+                          "radius_refine": geometry_rays.RADIUS_REFINE, "shared": SHARED},
              "cases": cases, "agreement": agree}
   path = common.write_result(NAME, "cpu", common.dtype_tag(args.x64), payload)
   print("wrote", path)

@@ -141,36 +141,33 @@ def _baseline_case(case: dict) -> dict:
 
 def _stages_case(case: dict) -> dict:
   import jax
-  from ftm_jax.hand.kinematics import kinematics_from_qpos
+  from ftm_jax.hand.kinematics import chain_kinematics
   from ftm_jax.hand.model import load_hand
   from ftm_jax.maps import build as mb
-  from ftm_jax.maps import sampling
+  from ftm_jax.maps import candidates as cand
+  from ftm_jax.maps import selection
+  from ftm_jax.maps.grid import make_grid, voxel_index
   from ftm_jax.metrics import composite
 
   hand = load_hand("shadow")
   names = mb.resolve_fingers(hand, None if case["fingers"] == "all" else case["fingers"])
-  prob = mb._problem(hand, names)
+  frame, chains = hand.frame, hand.chains(names)
   k_bounds, k_run = jax.random.split(jax.random.key(case["seed"]))
   bounds = mb.workspace_bounds(hand, names, samples=1 << 16, key=k_bounds)
-  grids = tuple(mb.make_grid(*bounds[n], case["voxel_size"]) for n in names)
+  grids = tuple(make_grid(*bounds[n], case["voxel_size"]) for n in names)
   specs = tuple(hand.finger(n).spec for n in names)
   mx = hand.mjx_model
   dtype = mx.body_pos.dtype
   chunk = case["chunk"]
-  dim = sum(prob.dims)
 
   @jax.jit
   def gen(specs, key):
-    u = sampling.rd_points(key, chunk, chunk, dim, dtype)
-    return tuple(jax.vmap(sampling.configurations, in_axes=(0, None, None))(p, s.q_min, s.q_max)
-                 for p, s in zip(mb._split(u, prob.dims), specs))
+    return tuple(cand.sample_configurations(key, chunk, chunk, specs, dtype))
 
   @jax.jit
   def kin(mx, qs):
-    def one(*q):
-      return kinematics_from_qpos(mx, mb._qpos(hand, prob, mx, q), prob.index,
-                                  hand.frame_rotation, hand.frame_origin, mass=True)
-    return tuple((k.tip, k.jac, k.mass) for k in jax.vmap(one)(*qs))
+    out = jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=True))(*qs)
+    return tuple((k.tip, k.jac, k.mass) for k in out)
 
   @jax.jit
   def metrics(specs, qs, kins):
@@ -181,12 +178,12 @@ def _stages_case(case: dict) -> dict:
   def select(states, qs, kins, assessed):
     out = []
     for st, g, q, (tip, _, _), a in zip(states, grids, qs, kins, assessed):
-      flat, inside = mb.voxel_index(g, tip)
-      out.append(mb.update_state(st, flat, inside, q, a))
+      flat, inside = voxel_index(tip, g.origin, g.voxel_size, g.shape)
+      out.append(selection.update_state(st, flat, inside, q, a))
     return tuple(out)
 
-  states = tuple(mb.init_state(g, m, np.shape(s.directions)[0], dtype)
-                 for g, m, s in zip(grids, prob.dims, specs))
+  states = tuple(selection.init_state(g.size, c.num_joints, np.shape(s.directions)[0], dtype)
+                 for g, c, s in zip(grids, chains, specs))
   rep = dict(repeats=case["repeats"], min_repeats=3, max_seconds=5.0)
   t_gen = common.time_call(lambda: gen(specs, k_run), **rep)
   qs = t_gen.pop("result")

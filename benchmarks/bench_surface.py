@@ -87,7 +87,7 @@ def _study_case(case: dict) -> dict:
   import jax.numpy as jnp
   from ftm_jax.hand.model import load_hand
   from ftm_jax.maps import load_map
-  from ftm_jax.metrics import force, surface
+  from ftm_jax.metrics import front, surface
   from ftm_jax.metrics.directions import PAPER_WEIGHTS, hemisphere_directions
 
   if not jax.config.jax_enable_x64:
@@ -107,7 +107,7 @@ def _study_case(case: dict) -> dict:
     return jax.jit(lambda j: jax.lax.map(fn, j, batch_size=CHUNK))
 
   eq16_fn = batched(lambda j: surface.surface_integrals(j, c, lo, hi, d0, orders=(16, 8)))
-  eq17_fn = batched(lambda j: force.force_index(j, c, lo, hi, spec.directions, PAPER_WEIGHTS))
+  eq17_fn = batched(lambda j: front.force_index(j, c, lo, hi, spec.directions, PAPER_WEIGHTS))
   t16 = common.time_call(lambda: eq16_fn(jac), repeats=case["repeats"], min_repeats=1,
                          max_seconds=case["max_seconds"])
   t17 = common.time_call(lambda: eq17_fn(jac), repeats=case["repeats"], min_repeats=1,

@@ -2,7 +2,7 @@
 
     python -m benchmarks.reproduce_paper [--candidates N] [--seeds S] [--out PATH]
 
-Settings (paper Sec. IV): C4 with a 10 mm moment arm (NOTES.md), every tendon 0.5-100 N, FMV
+Settings (paper Sec. IV): C4 with a 10 mm moment arm (docs/conventions.md), every tendon 0.5-100 N, FMV
 [0, 0, -1], D of eq. 27, w of eq. 28 (L1 norm), 2 mm voxels, R_max over all of the finger's
 candidates. Both candidate methods: ``sample`` (quasi-random configurations binned by voxel) and
 ``ik`` (DLS IK from random seeds to each voxel centre, the paper's way). Writes

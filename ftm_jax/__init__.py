@@ -34,7 +34,7 @@ _LAZY = {
     "finger_kinematics": "ftm_jax.hand.kinematics", "hand_kinematics": "ftm_jax.hand.kinematics",
     "FtmMap": "ftm_jax.maps.ftm_map", "load_map": "ftm_jax.maps.ftm_map",
     "load_maps": "ftm_jax.maps.ftm_map", "save_maps": "ftm_jax.maps.ftm_map",
-    "build_map": "ftm_jax.maps.build", "Grid": "ftm_jax.maps.build",
+    "build_map": "ftm_jax.maps.build", "Grid": "ftm_jax.maps.grid",
     "best_pose": "ftm_jax.maps.pose",
     "optimize_grasp": "ftm_jax.grasp", "optimize_design": "ftm_jax.design",
 }
@@ -42,9 +42,7 @@ _LAZY = {
 
 def __getattr__(name):
   if name in _LAZY:
-    value = getattr(importlib.import_module(_LAZY[name]), name)
-    globals()[name] = value
-    return value
+    return getattr(importlib.import_module(_LAZY[name]), name)
   raise AttributeError(f"module 'ftm_jax' has no attribute {name!r}")
 
 

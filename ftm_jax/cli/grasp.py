@@ -17,13 +17,17 @@ from pathlib import Path
 
 import numpy as np
 
+from ftm_jax.cli.common import finger_list
 from ftm_jax.errors import FtmError
 
 OBJECTS = ("sphere",)
 
 
-def add_arguments(p) -> None:
-  """The ``grasp`` subcommand's arguments."""
+def add_parser(sub) -> None:
+  """Register the ``grasp`` subcommand."""
+  p = sub.add_parser("grasp", help="object pose and finger assignment maximising the product of "
+                     "FtM (paper Sec. V, eqs. 32-33) by gradient search")
+  p.set_defaults(func=run)
   p.add_argument("--hand", default="shadow", help="bundled hand name or hand spec TOML "
                  "(default: the bundled Shadow Hand)")
   p.add_argument("--object", choices=OBJECTS, default="sphere",
@@ -49,7 +53,7 @@ def add_arguments(p) -> None:
 
 
 def _fingers(arg) -> list[str]:
-  names = [s.strip() for s in str(arg).split(",") if s.strip()]
+  names = finger_list(str(arg))
   if not names:
     raise FtmError("no finger given", field="--fingers")
   return names

@@ -1,6 +1,5 @@
 """``ftm-jax pose MAP X Y Z [--hand SPEC] [--iterations N] [--json]``: the refined best pose of a saved
-finger map for a fingertip target (:func:`ftm_jax.maps.pose.best_pose`); the arguments are declared
-in :mod:`ftm_jax.cli`."""
+finger map for a fingertip target (:func:`ftm_jax.maps.pose.best_pose`)."""
 
 from __future__ import annotations
 
@@ -11,6 +10,20 @@ import numpy as np
 
 from ftm_jax.errors import FtmError
 from ftm_jax.maps.pose import TOLERANCE, PoseResult, best_pose
+
+
+def add_parser(sub) -> None:
+  """Register the ``pose`` subcommand."""
+  po = sub.add_parser("pose", help="best stored pose of a saved finger map for a fingertip target, "
+                      "refined by IK, with its metrics")
+  po.add_argument("map", help="a saved finger map (.npz)")
+  po.add_argument("xyz", nargs=3, type=float, metavar=("X", "Y", "Z"),
+                  help="fingertip target in the hand frame (m)")
+  po.add_argument("--hand", default=None, help="hand spec TOML or bundled name (default: from the "
+                  "map's metadata, 'hand_source' if that file exists, else the bundled 'hand')")
+  po.add_argument("--iterations", type=int, default=32, help="most DLS refinement steps (32)")
+  po.add_argument("--json", action="store_true", help="print the result as JSON")
+  po.set_defaults(func=run)
 
 
 def _hand_for(ftm_map, source: Path, override):

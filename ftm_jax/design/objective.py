@@ -39,19 +39,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ftm_jax import cache
 from ftm_jax.errors import FtmError
 from ftm_jax.hand.model import Hand
-from ftm_jax.maps import sampling
-from ftm_jax.maps.build import (Grid, _finish, _problem, evaluate, init_state, update_state,
-                                voxel_index)
+from ftm_jax.maps import candidates as cand
+from ftm_jax.maps import selection
 from ftm_jax.maps.ftm_map import FtmMap
+from ftm_jax.maps.grid import Grid
 
 #: Design fields, in :class:`Design` order.
 FIELDS = ("moment_arms", "f_max", "lengths")
-#: hand.__dict__ entries holding compiled programs that take the spec and the MJX model as arguments;
-#: a designed copy of a hand shares them (see :func:`design_hand`).
-_SHARED_CACHES = ("_map_programs", "_bounds_programs", "_kinematics_cache", "_design_programs",
-                  "_refine_programs")
 
 
 class Design(NamedTuple):
@@ -148,20 +145,9 @@ def apply_design(hand: Hand, finger: str, design: Design, spec, mx):
     ``(spec, mx)`` with ``coupling = sign(C0) * moment_arms``, ``f_max`` and the link bodies'
     ``body_pos`` replaced (unvalidated: validate concrete designs with :func:`design_spec`).
   """
-  changes = {}
-  if design.moment_arms is not None:
-    changes["coupling"] = jnp.asarray(sign_pattern(hand, finger), design.moment_arms.dtype) * (
-        design.moment_arms)
-  if design.f_max is not None:
-    changes["f_max"] = design.f_max
-  spec = spec.replace(validate=False, **changes) if changes else spec
-  if design.lengths is not None:
-    ids = np.asarray(link_bodies(hand, finger))
-    chex.assert_shape(design.lengths, (len(ids),))
-    units = jnp.asarray(_unit_offsets(hand, finger), mx.body_pos.dtype)
-    pos = units * jnp.asarray(design.lengths, mx.body_pos.dtype)[:, None]
-    mx = mx.replace(body_pos=mx.body_pos.at[ids].set(pos))
-  return spec, mx
+  return _apply(sign_pattern(hand, finger), link_bodies(hand, finger),
+                _unit_offsets(hand, finger) if link_bodies(hand, finger) else np.zeros((0, 3)),
+                design, spec, mx)
 
 
 def design_spec(hand: Hand, finger: str, design: Design):
@@ -182,10 +168,10 @@ def design_spec(hand: Hand, finger: str, design: Design):
 def design_hand(hand: Hand, finger: str, design: Design) -> Hand:
   """A copy of the hand with one finger redesigned, for rebuilding its map with ``build_map``.
 
-  The copy gets the validated spec, a model with the new link lengths (MuJoCo and MJX), the design
-  appended to ``spec_text`` as comments (maps record it), and shares the hand's compiled programs:
-  they take the specs and the MJX model as arguments, and nothing they close over (joint addresses,
-  tip body and offset, frame, qpos0) changes with the design.
+  The copy gets the validated spec, a model with the new link lengths, and the design appended to
+  ``spec_text`` as comments (maps record it). It shares the hand's compiled programs: they are keyed
+  by the hand's chains and frame (:mod:`ftm_jax.cache`) and take the specs and the MJX model as
+  arguments, and a design changes neither.
 
   Args:
     hand: the hand.
@@ -210,31 +196,11 @@ def design_hand(hand: Hand, finger: str, design: Design) -> Hand:
           f"#   coupling (m) = {np.round(fingers[finger].spec.coupling, 6).tolist()}\n"
           f"#   f_max (N) = {np.round(fingers[finger].spec.f_max, 4).tolist()}\n"
           f"#   link lengths (m) = {np.round(np.asarray(design.lengths), 6).tolist()}\n")
-  out = dataclasses.replace(hand, fingers=fingers, mj_model=mj, spec_text=hand.spec_text + note)
-  for k in _SHARED_CACHES:
-    out.__dict__[k] = hand.__dict__.setdefault(k, {})
-  if mj is hand.mj_model:
-    out.__dict__["mjx_model"] = hand.mjx_model
-  else:
-    mx = hand.mjx_model
-    out.__dict__["mjx_model"] = mx.replace(
-        body_pos=mx.body_pos.at[np.asarray(ids)].set(jnp.asarray(pos, mx.body_pos.dtype)))
-  return out
+  return dataclasses.replace(hand, fingers=fingers, mj_model=mj, spec_text=hand.spec_text + note,
+                             fingerprint="" if mj is not hand.mj_model else hand.fingerprint)
 
 
 # ------------------------------------------------------------------------------------ objectives
-
-def grid_centers(grid: Grid) -> np.ndarray:
-  """(V, 3) voxel centres of a grid, flattened in C order (the maps' voxel order)."""
-  idx = np.stack(np.meshgrid(*[np.arange(s) for s in grid.shape], indexing="ij"), axis=-1)
-  return (np.asarray(grid.origin) + grid.voxel_size * idx).reshape(-1, 3)
-
-
-def grid_of(m: FtmMap) -> Grid:
-  """The :class:`~ftm_jax.maps.build.Grid` a map was built on."""
-  return Grid(origin=np.asarray(m.origin, np.float64), voxel_size=float(m.voxel_size),
-              shape=m.shape)
-
 
 def workspace_objective(grid: Grid) -> Objective:
   """Mean FtM over the reachable voxels (the task-independent score)."""
@@ -248,7 +214,7 @@ def box_objective(grid: Grid, lo, hi) -> Objective:
     FtmError: if no voxel centre of the grid lies in the box.
   """
   lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
-  c = grid_centers(grid)
+  c = grid.flat_centers()
   w = np.all((c >= lo) & (c <= hi), axis=-1).astype(np.float64)
   if not w.any():
     raise FtmError(f"no voxel centre lies in the box {lo.tolist()} - {hi.tolist()}", field="box")
@@ -261,12 +227,10 @@ def points_objective(grid: Grid, points) -> Objective:
   Raises:
     FtmError: if no point lies in the grid.
   """
-  pts = np.asarray(points, np.float64).reshape(-1, 3)
-  idx = np.rint((pts - np.asarray(grid.origin)) / grid.voxel_size).astype(np.int64)
-  inside = np.all((idx >= 0) & (idx < np.asarray(grid.shape)), axis=-1)
+  flat, inside = grid.flat_index_of(np.asarray(points, np.float64).reshape(-1, 3))
   if not inside.any():
     raise FtmError("no task point lies in the map's grid", field="points")
-  flat = np.ravel_multi_index(tuple(idx[inside].T), grid.shape)
+  flat = flat[inside]
   return Objective(np.bincount(flat, minlength=grid.size).astype(np.float64), np.asarray(1.0))
 
 
@@ -306,7 +270,7 @@ def objective_value(objective: Objective, ftm, reach):
 def score_map(m: FtmMap, objective) -> float:
   """The score of a built map (NumPy, float64) under an objective (anything
   :func:`resolve_objective` takes)."""
-  obj = resolve_objective(objective, grid_of(m), m)
+  obj = resolve_objective(objective, m.grid, m)
   w = np.asarray(obj.weights, np.float64)
   reach = m.reachable.reshape(-1)
   den = np.sum(np.where(reach, w, w * float(obj.count_unreachable)))
@@ -347,36 +311,6 @@ class ScoreProgram(NamedTuple):
   evaluated: int
 
 
-def _state_program(hand, prob, grid, *, candidates, chunk, model, gravity):
-  """``run(mx, spec, key) -> VoxelState``: the map builder's sample loop for one finger (the body of
-  ``maps.build._sample_program``), with each chunk rematerialised in the backward pass when there are
-  several, so that the gradient's memory is that of one chunk, not of every candidate."""
-  n_chunks = max(1, math.ceil(candidates / chunk))
-  dim = prob.dims[0]
-
-  def run(mx, spec, key):
-    dtype = mx.body_pos.dtype
-    st0 = init_state(grid, dim, np.shape(spec.directions)[0], dtype)
-
-    def body(st, c):
-      u = sampling.rd_points(key, c * chunk, chunk, dim, dtype)
-      valid_n = (c * chunk + jnp.arange(chunk)) < candidates
-      q = jax.vmap(sampling.configurations, in_axes=(0, None, None))(u, spec.q_min, spec.q_max)
-      ((tip, a),) = evaluate(hand, prob, mx, (spec,), (q,), model=model, gravity=gravity)
-      flat, inside = voxel_index(grid, tip)
-      st = st._replace(r_max=jnp.maximum(st.r_max, jnp.max(jnp.where(valid_n, a.radius, 0.0))),
-                       outside=st.outside + jnp.sum(valid_n & ~inside, dtype=jnp.int32))
-      return update_state(st, flat, inside & valid_n, q, a), None
-
-    # several chunks: recompute each chunk in the backward pass (memory of one chunk, not of every
-    # candidate); one chunk: nothing to save, and remat would only slow the compile
-    step = jax.checkpoint(body) if n_chunks > 1 else body
-    st, _ = jax.lax.scan(step, st0, jnp.arange(n_chunks))
-    return st
-
-  return run, n_chunks * chunk
-
-
 def score_program(hand: Hand, finger: str, grid: Grid, *, candidates: int, chunk_size: int,
                   model: str = "projection", gravity: bool = False,
                   free: Sequence[str] = ("moment_arms",)) -> ScoreProgram:
@@ -411,15 +345,18 @@ def score_program(hand: Hand, finger: str, grid: Grid, *, candidates: int, chunk
   if bad or not free:
     raise FtmError(f"free must name some of {FIELDS}, got {free}", field="params")
   free = ("moment_arms", "f_max") + (("lengths",) if "lengths" in free else ())
-  hand.finger(finger)
-  cache = hand.__dict__.setdefault("_design_programs", {})
-  ckey = (finger, tuple(np.asarray(grid.origin).tolist()), grid.voxel_size, tuple(grid.shape),
-          int(candidates), int(chunk_size), model, bool(gravity), free,
-          str(hand.mjx_model.body_pos.dtype))
-  if ckey not in cache:
-    cache[ckey] = _compile_score(hand, finger, grid, candidates=int(candidates),
-                                 chunk=int(chunk_size), model=model, gravity=gravity, free=free)
-  jv, jvg, total = cache[ckey]
+  source = cand.SampleCandidates(int(candidates), int(chunk_size))
+  frame, chain = hand.frame, hand.finger(finger).chain
+  signs = tuple(map(tuple, sign_pattern(hand, finger).tolist()))
+  links = link_bodies(hand, finger)
+  units = tuple(map(tuple, _unit_offsets(hand, finger).tolist())) if links else ()
+  jv, jvg = cache.program(
+      ("design.score_program", frame, chain, tuple(grid.shape), source, model, bool(gravity), free,
+       signs, links, units),
+      lambda: _compile_score(frame, chain, tuple(grid.shape), source, signs, links, units,
+                             model=model, gravity=gravity, free=free))
+  total = source.evaluated
+  grid_args = cand.GridArgs(np.asarray(grid.origin, np.float64), np.asarray(grid.voxel_size))
   spec0, mx0 = hand.finger(finger).spec, hand.mjx_model
   dtype = mx0.body_pos.dtype
   d0 = initial_design(hand, finger)
@@ -431,39 +368,54 @@ def score_program(hand: Hand, finger: str, grid: Grid, *, candidates: int, chunk
                       design.lengths if "lengths" in free or design.lengths is None else None)
       if "lengths" in free and design.lengths is None:
         design = design._replace(lengths=d0.lengths)
-      return fn(_as_design(design, dtype), spec0, mx0, key, jnp.asarray(r_ref, dtype),
-                _as_objective(objective))
+      return fn(_as_design(design, dtype), spec0, mx0, key,
+                cand.GridArgs(*(jnp.asarray(x, dtype) for x in grid_args)),
+                jnp.asarray(r_ref, dtype), _as_objective(objective))
     return wrapped
 
   return ScoreProgram(call(jv), call(jvg), free, total)
 
 
-def _compile_score(hand, finger, grid, *, candidates, chunk, model, gravity, free):
-  """jit-compiled ``value`` and ``value_and_grad`` of (design, spec0, mx0, key, r_ref, objective).
+def _apply(signs, links, units, design: Design, spec, mx):
+  """:func:`apply_design` from static data only (so the compiled program closes over no hand)."""
+  changes = {}
+  if design.moment_arms is not None:
+    changes["coupling"] = jnp.asarray(signs, design.moment_arms.dtype) * design.moment_arms
+  if design.f_max is not None:
+    changes["f_max"] = design.f_max
+  spec = spec.replace(validate=False, **changes) if changes else spec
+  if design.lengths is not None:
+    chex.assert_shape(design.lengths, (len(links),))
+    pos = jnp.asarray(units, mx.body_pos.dtype) * jnp.asarray(design.lengths,
+                                                              mx.body_pos.dtype)[:, None]
+    mx = mx.replace(body_pos=mx.body_pos.at[np.asarray(links)].set(pos))
+  return spec, mx
 
-  Only static data of the hand is closed over (joint addresses, tip, frame, qpos0, the sign pattern
-  and link directions, which a design keeps), so hands redesigned by :func:`design_hand` share them.
-  """
-  prob = _problem(hand, (finger,))
-  run, total = _state_program(hand, prob, grid, candidates=candidates, chunk=chunk, model=model,
-                              gravity=gravity)
 
-  def value(design, spec0, mx0, key, r_ref, objective):
-    spec, mx = apply_design(hand, finger, design, spec0, mx0)
+def _compile_score(frame, chain, shape, source, signs, links, units, *, model, gravity, free):
+  """jit-compiled ``value`` and ``value_and_grad`` of (design, spec0, mx0, key, grid, r_ref,
+  objective): the map builder's candidate loop (:func:`ftm_jax.maps.candidates.states_program`,
+  each chunk rematerialised in the backward pass when there are several) after the design is
+  applied, then the objective."""
+  states = cand.states_program(frame, (chain,), (shape,), source, model=model, gravity=gravity,
+                               remat=source.n_chunks > 1)
+
+  def value(design, spec0, mx0, key, grid, r_ref, objective):
+    spec, mx = _apply(signs, links, units, design, spec0, mx0)
     _, k_run = jax.random.split(key)  # as build_map: the first half sizes the grid
-    st = run(mx, spec, k_run)
-    reach, _, ftm = _finish(st, r_ref)
+    (st,) = states(mx, (spec,), k_run, (grid,), None)
+    reach, _, ftm = selection.finish(st, r_ref)
     return objective_value(objective, ftm, reach), ScoreAux(ftm, reach, st.q, st.r_max)
 
-  def value_and_grad(design, spec0, mx0, key, r_ref, objective):
+  def value_and_grad(design, spec0, mx0, key, grid, r_ref, objective):
     parts = {k: getattr(design, k) for k in free}
 
     def f(parts):
-      return value(design._replace(**parts), spec0, mx0, key, r_ref, objective)
+      return value(design._replace(**parts), spec0, mx0, key, grid, r_ref, objective)
     out, g = jax.value_and_grad(f, has_aux=True)(parts)
     return out, Design(*(g.get(k) for k in FIELDS))
 
-  return jax.jit(value), jax.jit(value_and_grad), total
+  return jax.jit(value), jax.jit(value_and_grad)
 
 
 def _as_design(design: Design, dtype) -> Design:

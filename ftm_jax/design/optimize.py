@@ -27,7 +27,8 @@ import optax
 
 from ftm_jax.errors import FtmError
 from ftm_jax.hand.model import Hand
-from ftm_jax.maps.build import build_map, make_grid, workspace_bounds
+from ftm_jax.maps.build import build_map, workspace_bounds
+from ftm_jax.maps.grid import make_grid
 from ftm_jax.maps.ftm_map import FtmMap
 from ftm_jax.design import objective as obj_lib
 from ftm_jax.design.objective import FIELDS, Design, Objective

@@ -14,7 +14,7 @@ variables ``tau`` (-> 1) and ``kappa`` (-> 0 unless infeasible) tell them apart 
 phase 1. Each Newton step solves the bounded-variable normal equations ``(A Theta A^T) dy = r``,
 ``Theta = (S/X + Z/W)^{-1}`` (M x M, M = number of equality rows), with an unrolled Cholesky
 (:mod:`ftm_jax.geometry.linalg` style: no LAPACK custom calls, which hang under vmap on XLA:CPU,
-``NOTES.md``), twice per iteration with one factorisation (plus the HSD ``tau`` column).
+``docs/conventions.md``), twice per iteration with one factorisation (plus the HSD ``tau`` column).
 
 Status, from the last iterate (scaled problem, ``x~ = x/tau`` etc.):
 

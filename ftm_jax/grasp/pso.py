@@ -3,8 +3,8 @@
 The paper optimises eq. 32 with MATLAB's particle swarm. :func:`pso_grasp` is a standard
 inertia-weight PSO (Shi and Eberhart 1998) on exactly what :func:`ftm_jax.grasp.optimize_grasp`
 maximises: the same search vector (position and unnormalised quaternion, R^7), the same score
-(:func:`ftm_jax.grasp.problem.evaluate`, same reach and eq. 33 penalties), the same start
-distribution (:func:`~ftm_jax.grasp.problem.sample_starts`) and the same assignments (one swarm per
+(:func:`ftm_jax.grasp.score.evaluate`, same reach and eq. 33 penalties), the same start
+distribution (:func:`~ftm_jax.grasp.starts.sample_starts`) and the same assignments (one swarm per
 enumerated assignment, or one per random assignment). The only difference in the score: the
 quaternion-norm term, which conditions gradient steps and does not change which rotation is best, is
 off by default (``weights.norm = 0``) since PSO takes no gradient steps.
@@ -18,7 +18,7 @@ Per iteration t of T, for every particle (all swarms in one ``vmap``-ed, ``jit``
     x <- clip(x + v, lo, hi)   (velocity zeroed on the coordinates that hit a bound)
 
 with ``c1 = c2 = 2`` (Shi and Eberhart's setting with a decreasing inertia), ``[lo, hi]`` the
-:func:`~ftm_jax.grasp.problem.search_box`, initial velocities ``(U(lo, hi) - x) / 2`` (SPSO 2007).
+:func:`~ftm_jax.grasp.starts.search_box`, initial velocities ``(U(lo, hi) - x) / 2`` (SPSO 2007).
 ``p_best``/``g_best`` are by score; besides them each swarm keeps the best *feasible* eq. 32 value
 seen, which is what is reported. Deterministic for a given key.
 
@@ -37,7 +37,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ftm_jax.grasp import fields as gf
 from ftm_jax.grasp import problem as gp
+from ftm_jax.grasp import rotations as gr
+from ftm_jax.grasp import score as gs
+from ftm_jax.grasp import starts as gst
 from ftm_jax.grasp import search
 
 
@@ -45,7 +49,7 @@ from ftm_jax.grasp import search
 def _pso_program(key, fields, contacts, centre, size, x0, lo, hi, inertia, cognitive, social,
                  velocity_clamp, *, iterations, weights):
   """PSO over W swarms of P particles: x0 (W, P, 7), contacts (W, n_f, 3)."""
-  ev = jax.vmap(jax.vmap(lambda z, c: gp.evaluate(fields, c, centre, size, z, weights),
+  ev = jax.vmap(jax.vmap(lambda z, c: gs.evaluate(fields, c, centre, size, z, weights),
                          in_axes=(0, None)))
   vmax = velocity_clamp * (hi - lo)
   k0, key = jax.random.split(key)
@@ -99,7 +103,7 @@ def _pso_program(key, fields, contacts, centre, size, x0, lo, hi, inertia, cogni
 def pso_grasp(maps, problem: gp.GraspProblem, *, key, particles: int = 64, iterations: int = 1000,
               swarms: int | None = None, inertia=(0.9, 0.4), cognitive: float = 2.0,
               social: float = 2.0, velocity_clamp: float = 0.2,
-              weights: gp.Weights = gp.Weights(norm=0.0),
+              weights: gs.Weights = gs.Weights(norm=0.0),
               max_assignments: int = 120) -> search.GraspResult:
   """Maximise eq. 32 subject to eq. 33 with an inertia-weight particle swarm (the paper's method).
 
@@ -124,7 +128,7 @@ def pso_grasp(maps, problem: gp.GraspProblem, *, key, particles: int = 64, itera
   """
   search._validate(problem, particles, iterations)
   t0 = time.perf_counter()
-  fields = gp.fields_for(maps, problem)
+  fields = gf.fields_for(maps, problem)
   k_assign, k_init, k_run = jax.random.split(key, 3)
   n_assign = gp.num_assignments(problem.num_fingers, problem.num_contacts)
   if n_assign <= max_assignments:
@@ -135,9 +139,9 @@ def pso_grasp(maps, problem: gp.GraspProblem, *, key, particles: int = 64, itera
   dtype = fields.grid.dtype
   contacts = jnp.asarray(np.asarray(problem.contacts)[assign], dtype)       # (W, n_f, 3)
   per = jnp.repeat(contacts, particles, axis=0)
-  x0 = gp.sample_starts(k_init, fields, per, w * particles)
-  lo, hi = (jnp.asarray(b, dtype) for b in gp.search_box(fields, problem))
-  x0 = jnp.clip(x0, lo, hi).reshape(w, particles, gp.DIM)
+  x0 = gst.sample_starts(k_init, fields, per, w * particles)
+  lo, hi = (jnp.asarray(b, dtype) for b in gst.search_box(fields, problem))
+  x0 = jnp.clip(x0, lo, hi).reshape(w, particles, gr.DIM)
   f = lambda x: jnp.asarray(x, dtype)
   best_obj, best_z, trace, _ = _pso_program(
       k_run, fields, contacts, f(problem.centre), f(problem.size), x0, lo, hi, f(inertia),

@@ -2,9 +2,9 @@
 
 The paper maximises eq. 32 with a particle swarm. The FtM maps are trilinear interpolants, so the
 objective is differentiable almost everywhere in the object pose; :func:`optimize_grasp` runs Adam on
-the penalised log objective of :func:`ftm_jax.grasp.problem.evaluate` from many starts at once:
+the penalised log objective of :func:`ftm_jax.grasp.score.evaluate` from many starts at once:
 
-* screening: ``candidates`` poses drawn by :func:`~ftm_jax.grasp.problem.sample_starts` (random
+* screening: ``candidates`` poses drawn by :func:`~ftm_jax.grasp.starts.sample_starts` (random
   rotation; contacts' centroid at the centroid of FtM-weighted random reachable voxels of the
   fingers) are scored in one cheap pass without gradients, and the best ``starts`` are kept;
 * assignments: when the number of injective assignments ``n_c! / (n_c - n_f)!`` is at most
@@ -41,7 +41,11 @@ import numpy as np
 import optax
 
 from ftm_jax.errors import FtmError
+from ftm_jax.grasp import fields as gf
 from ftm_jax.grasp import problem as gp
+from ftm_jax.grasp import rotations as gr
+from ftm_jax.grasp import score as gs
+from ftm_jax.grasp import starts as gst
 
 
 class GraspResult(NamedTuple):
@@ -65,7 +69,7 @@ class GraspResult(NamedTuple):
     info: starts, steps, assignments searched, seconds, and a ``message`` when not feasible.
   """
   feasible: bool
-  pose: gp.ObjectPose | None
+  pose: gr.ObjectPose | None
   assignment: dict | None
   objective: float
   ftm: dict
@@ -158,10 +162,10 @@ def _adam_program(key, fields, contacts, centre, size, schedule, stop, perturbat
   k_cand, k_rounds = jax.random.split(key)
 
   def ev(z, c):
-    return gp.evaluate(fields, c, centre, size, z, weights)
+    return gs.evaluate(fields, c, centre, size, z, weights)
 
   cand_c = jnp.repeat(contacts, per_block, axis=0)                      # (B * per_block, n_f, 3)
-  z_c = gp.sample_starts(k_cand, fields, cand_c, n_blocks * per_block)
+  z_c = gst.sample_starts(k_cand, fields, cand_c, n_blocks * per_block)
   score = jax.vmap(ev)(z_c, cand_c).score.reshape(n_blocks, per_block)
   score = jnp.where(jnp.isfinite(score), score, -jnp.inf)
   _, top = jax.lax.top_k(score, starts_per_block)                       # (B, k)
@@ -178,7 +182,7 @@ def _adam_program(key, fields, contacts, centre, size, schedule, stop, perturbat
   # a hop: ~``perturbation`` voxels of translation, and the rotation that moves the contacts about
   # as far (a quaternion step of eps turns by ~2 eps)
   h = jnp.min(fields.voxel_size)
-  sigma = jnp.concatenate([jnp.full(3, perturbation * h / gp.POSITION_SCALE),
+  sigma = jnp.concatenate([jnp.full(3, perturbation * h / gr.POSITION_SCALE),
                            jnp.full(4, 0.5 * perturbation * h / size)]).astype(z0.dtype)
   ident = jnp.arange(n)
   copies = jnp.concatenate([jnp.arange(elite), ident[elite:] % elite])    # slot -> elite rank
@@ -225,12 +229,12 @@ def optimize_grasp(maps, problem: gp.GraspProblem, *, key, starts: int = 48, ste
                    refine_half_life: float = 15.0, elite: int = 4, perturbation: float = 1.0,
                    polish_steps: int = 200, polish_rate: float = 0.001,
                    polish_half_life: float = 15.0, stop_after: int | None = None,
-                   weights: gp.Weights = gp.Weights(), max_assignments: int = 120) -> GraspResult:
+                   weights: gs.Weights = gs.Weights(), max_assignments: int = 120) -> GraspResult:
   """Maximise eq. 32 subject to eq. 33 by multi-start Adam over the object pose (and assignment).
 
   One compiled program:
 
-  1. screening: ``candidates`` poses drawn by :func:`~ftm_jax.grasp.problem.sample_starts` are
+  1. screening: ``candidates`` poses drawn by :func:`~ftm_jax.grasp.starts.sample_starts` are
      scored without gradients, and the best ``starts`` by score become the starts (with enumerated
      assignments, candidates and starts are split evenly over them and each keeps its own best, so
      every assignment is searched);
@@ -285,7 +289,7 @@ def optimize_grasp(maps, problem: gp.GraspProblem, *, key, starts: int = 48, ste
     raise FtmError(f"need rounds >= 1, elite >= 1, refine_steps >= 0, polish_steps >= 0; got "
                    f"{rounds}, {elite}, {refine_steps}, {polish_steps}", field="rounds")
   t0 = time.perf_counter()
-  fields = gp.fields_for(maps, problem)
+  fields = gf.fields_for(maps, problem)
   k_assign, k_init = jax.random.split(key)
   table, enumerated = assignment_batch(k_assign, problem, starts, max_assignments)
   n_blocks = table.shape[0]
@@ -351,7 +355,7 @@ def make_result(fields, problem: gp.GraspProblem, z, assign, *, trace, best_so_f
   if not bool(e.feasible):  # cannot happen for a kept iterate; guards the contract
     info = dict(info, message="the selected pose is not feasible on re-evaluation")
     return _empty(trace, best_so_far, method, info)
-  pose = gp.params_to_pose(z)
+  pose = gr.params_to_pose(z)
   names = problem.fingers
   return GraspResult(
       feasible=True, pose=pose, assignment={n: int(a) for n, a in zip(names, assign)},
@@ -365,8 +369,8 @@ def make_result(fields, problem: gp.GraspProblem, z, assign, *, trace, best_so_f
 def _evaluate_one(fields, contacts, centre, size, z):
   """Re-evaluation of a kept answer: eq. 33 > 0 exactly (the search kept it with a margin of
   ``FEASIBLE_TOL`` times the size, far above float32 rounding)."""
-  return (gp.evaluate(fields, contacts, centre, size, z, tol=0.0),
-          gp.contact_points(z, contacts))
+  return (gs.evaluate(fields, contacts, centre, size, z, tol=0.0),
+          gr.contact_points(z, contacts))
 
 
 def _empty(trace, best_so_far, method, info) -> GraspResult:
@@ -374,7 +378,7 @@ def _empty(trace, best_so_far, method, info) -> GraspResult:
                      np.asarray(best_so_far), method, info)
 
 
-def _infeasible_message(problem: gp.GraspProblem, last: gp.Evaluation) -> str:
+def _infeasible_message(problem: gp.GraspProblem, last: gs.Evaluation) -> str:
   """Why no start was feasible, from the start with the best final score."""
   i = int(np.argmax(last.score))
   dist = np.asarray(last.distance[i])

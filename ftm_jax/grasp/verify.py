@@ -2,9 +2,9 @@
 directly, side by side with the map's interpolated values.
 
 For every finger: start from the configuration the map stored for the voxel containing the contact
-(the best of that voxel's candidates, paper Sec. III-E), run damped-least-squares IK
-(:func:`ftm_jax.maps.dls_step`) to the exact point on MuJoCo's C-API kinematics (independent of the
-MJX kinematics the maps are built with, and free of compilation), then evaluate FI (eq. 17), DMI
+(the best of that voxel's candidates, paper Sec. III-E), run damped-least-squares IK to the exact
+point on MuJoCo's C-API kinematics (:func:`ftm_jax.hand.mujoco_c.solve_ik`: independent of the MJX
+kinematics the maps are built with, and free of compilation), then evaluate FI (eq. 17), DMI
 (eq. 20, with the map's ``R_max``), JLI (eq. 23) and FtM (eq. 24) at the solution with the library's
 metric code (:func:`ftm_jax.metrics.assess`).
 
@@ -39,8 +39,8 @@ import numpy as np
 from ftm_jax.errors import FtmError
 from ftm_jax.grasp import problem as gp
 from ftm_jax.grasp.search import GraspResult
-from ftm_jax.hand.model import Hand, mj_data_at
-from ftm_jax.maps.build import dls_step
+from ftm_jax.hand.model import Hand
+from ftm_jax.hand.mujoco_c import mujoco_kinematics, solve_ik
 from ftm_jax.maps.ftm_map import FtmMap
 from ftm_jax.metrics import composite
 
@@ -125,91 +125,9 @@ def interpolation_bound(m: FtmMap, point) -> float:
   return BOUND_FACTOR * delta
 
 
-def _start_configuration(m: FtmMap, point) -> np.ndarray:
-  """The stored configuration of the voxel containing the point, or of the nearest reachable one."""
-  idx, inside = m.voxel_of(point)
-  if inside and m.reachable[tuple(idx)]:
-    return np.asarray(m.q[tuple(idx)], np.float64)
-  centres = m.centers()[m.reachable]
-  k = int(np.argmin(np.linalg.norm(centres - np.asarray(point), axis=1)))
-  return np.asarray(m.q[m.reachable][k], np.float64)
-
-
 #: Compiled once per finger size and shared by every call (the metric kernel takes seconds to
 #: compile; the kinematics come from MuJoCo's C API, which needs no compilation).
-_dls_step = jax.jit(dls_step, static_argnames=("damping", "max_step"))
 _assess = jax.jit(composite.assess)
-
-
-def mujoco_kinematics(hand: Hand, q: dict, *, mass: bool = False) -> dict:
-  """Tip, translational Jacobian (and mass block) of fingers from MuJoCo's C API, hand frame.
-
-  An independent path from the MJX kinematics the maps are built with (they agree to ~1e-8, see
-  ``NOTES.md``), and one that needs no compilation.
-
-  Args:
-    hand: the hand.
-    q: finger name -> (m,) configuration; the other joints stay at ``hand.qpos0``.
-    mass: also return the finger's block of the joint-space mass matrix.
-
-  Returns:
-    finger name -> ``(tip (3,), jac (3, m), mass (m, m) or None)``.
-  """
-  import mujoco
-  m = hand.mj_model
-  d = mj_data_at(hand, q)
-  mujoco.mj_comPos(m, d)
-  full = None
-  if mass:
-    mujoco.mj_crb(m, d)
-    full = np.zeros((m.nv, m.nv))
-    mujoco.mj_fullM(m, d, full)
-  rot, org = np.asarray(hand.frame_rotation), np.asarray(hand.frame_origin)
-  out = {}
-  jacp = np.zeros((3, m.nv))
-  for n in q:
-    f = hand.finger(n)
-    x = d.xpos[f.tip_body] + d.xmat[f.tip_body].reshape(3, 3) @ f.tip_offset
-    mujoco.mj_jac(m, d, jacp, None, x, f.tip_body)
-    dof = np.asarray(f.dof_adr)
-    out[n] = (rot.T @ (x - org), rot.T @ jacp[:, dof],
-              None if full is None else full[np.ix_(dof, dof)].copy())
-  return out
-
-
-def solve_ik(hand: Hand, maps: dict, points: dict, *, iterations: int = 100,
-             damping: float = 1e-2, tol: float = 1e-7):
-  """IK of several fingers to exact points, from the maps' stored configurations.
-
-  Damped least squares (:func:`ftm_jax.maps.dls_step`, joint limits respected) on MuJoCo C
-  kinematics, until the tip is within ``tol`` of the target or ``iterations`` run out.
-
-  Args:
-    hand: the hand the maps were built for.
-    maps: finger name -> :class:`FtmMap`.
-    points: finger name -> (3,) target, hand frame (m).
-    iterations: the most DLS iterations.
-    damping: DLS damping.
-    tol: tip tolerance (m).
-
-  Returns:
-    ``(q, q_start)``: finger name -> (m,) solution, and (m,) start.
-  """
-  q0 = {n: _start_configuration(maps[n], points[n]) for n in points}
-  q = {}
-  for n, target in points.items():
-    spec = hand.finger(n).spec
-    qn = q0[n].copy()
-    for _ in range(iterations):
-      tip, jac, _ = mujoco_kinematics(hand, {n: qn})[n]
-      err = np.asarray(target, np.float64) - tip
-      if np.linalg.norm(err) <= tol:
-        break
-      qn = np.asarray(_dls_step(jnp.asarray(jac), jnp.asarray(err), jnp.asarray(qn),
-                                jnp.asarray(spec.q_min), jnp.asarray(spec.q_max),
-                                damping=damping), np.float64)
-    q[n] = qn
-  return q, q0
 
 
 def verify_grasp(hand: Hand, maps: dict, problem: gp.GraspProblem, result: GraspResult, *,
@@ -237,7 +155,8 @@ def verify_grasp(hand: Hand, maps: dict, problem: gp.GraspProblem, result: Grasp
   if missing:
     raise FtmError(f"no map for finger(s) {missing}", field="fingers")
   points = {n: np.asarray(result.contacts[n], np.float64) for n in problem.fingers}
-  qs, q0 = solve_ik(hand, maps, points, iterations=iterations, damping=damping)
+  q0 = {n: maps[n].stored_q(points[n]) for n in points}
+  qs = solve_ik(hand, points, q0, iterations=iterations, damping=damping)
   kin = mujoco_kinematics(hand, qs, mass=True)
   tips = {n: kin[n][0] for n in qs}
   checks = {}
@@ -247,7 +166,7 @@ def verify_grasp(hand: Hand, maps: dict, problem: gp.GraspProblem, result: Grasp
     dt = jnp.result_type(float)
     a = jax.device_get(_assess(hand.finger(n).spec, jnp.asarray(jac, dt), jnp.asarray(mass, dt),
                                jnp.asarray(qs[n], dt)))
-    dmi = float(a.radius) / m.r_max if m.r_max > 0 else 0.0
+    dmi = float(a.radius) / m.r_max if m.r_max > 0 else 0.0  # eq. 20, in float64
     ftm = float(composite.fingertip_manipulability(float(a.fi), dmi, float(a.jli)))
     mv = {f: float(m.query(p, f)) for f in ("fi", "dmi", "jli", "ftm")}
     bound = interpolation_bound(m, p)

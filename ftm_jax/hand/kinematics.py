@@ -20,8 +20,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ftm_jax import cache
 from ftm_jax.hand import mjx_import
-from ftm_jax.hand.model import Finger, Hand
+from ftm_jax.hand.chain import FingerChain, HandFrame, assemble_qpos
+from ftm_jax.hand.model import Hand
 
 
 class FingerKinematics(NamedTuple):
@@ -39,29 +41,14 @@ class FingerKinematics(NamedTuple):
   gravity: jnp.ndarray
 
 
-class _FingerIndex(NamedTuple):
-  qpos: np.ndarray
-  dof: np.ndarray
-  body: int
-  offset: np.ndarray
-
-
-def _index(f: Finger) -> _FingerIndex:
-  return _FingerIndex(f.qpos_adr, f.dof_adr, f.tip_body, f.tip_offset)
-
-
-def _mjx():
-  return mjx_import.mjx()
-
-
-def kinematics_from_qpos(mx, qpos, fingers: tuple[_FingerIndex, ...], frame_rotation, frame_origin,
+def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotation, frame_origin,
                          *, mass: bool = True, gravity: bool = False):
   """All listed fingers' kinematics from one full configuration ``qpos`` (nq,) in one MJX pass.
 
   Args:
     mx: MJX model.
     qpos: (nq,) configuration.
-    fingers: static per-finger index data.
+    chains: the fingers' static :class:`~ftm_jax.hand.chain.FingerChain` s.
     frame_rotation: (3, 3) hand frame in world.
     frame_origin: (3,) hand frame origin in world.
     mass: compute the mass matrices (else zeros).
@@ -70,7 +57,7 @@ def kinematics_from_qpos(mx, qpos, fingers: tuple[_FingerIndex, ...], frame_rota
   Returns:
     A tuple of :class:`FingerKinematics`, one per finger.
   """
-  mjx = _mjx()
+  mjx = mjx_import.mjx()
   d = mjx.make_data(mx).replace(qpos=qpos)
   d = mjx.kinematics(mx, d)
   d = mjx.com_pos(mx, d)
@@ -86,38 +73,40 @@ def kinematics_from_qpos(mx, qpos, fingers: tuple[_FingerIndex, ...], frame_rota
   rot = jnp.asarray(frame_rotation, d.xpos.dtype)
   org = jnp.asarray(frame_origin, d.xpos.dtype)
   out = []
-  for f in fingers:
-    point = d.xpos[f.body] + d.xmat[f.body] @ jnp.asarray(f.offset, d.xpos.dtype)
-    jacp, _ = mjx.jac(mx, d, point, f.body)  # (nv, 3)
-    m = len(f.dof)
-    jw = jacp[np.asarray(f.dof), :].T
-    mm = full[np.ix_(f.dof, f.dof)] if mass else jnp.zeros((m, m), d.xpos.dtype)
-    g = bias[np.asarray(f.dof)] if gravity else jnp.zeros((m,), d.xpos.dtype)
+  for f in chains:
+    point = d.xpos[f.tip_body] + d.xmat[f.tip_body] @ jnp.asarray(f.tip_offset, d.xpos.dtype)
+    jacp, _ = mjx.jac(mx, d, point, f.tip_body)  # (nv, 3)
+    dof = np.asarray(f.dof_adr)
+    m = len(dof)
+    jw = jacp[dof, :].T
+    mm = full[np.ix_(dof, dof)] if mass else jnp.zeros((m, m), d.xpos.dtype)
+    g = bias[dof] if gravity else jnp.zeros((m,), d.xpos.dtype)
     out.append(FingerKinematics(rot.T @ (point - org), rot.T @ jw, mm, g))
   return tuple(out)
 
 
+def chain_kinematics(mx, frame: HandFrame, chains: tuple[FingerChain, ...], qs, *, mass: bool = True,
+                     gravity: bool = False):
+  """:func:`kinematics_from_qpos` of per-finger configurations ``qs`` (one (m_f,) each), the other
+  joints at ``frame.qpos0``, results in the hand frame."""
+  qpos = assemble_qpos(frame, chains, qs, mx.body_pos.dtype)
+  return kinematics_from_qpos(mx, qpos, chains, frame.rotation, frame.origin, mass=mass,
+                              gravity=gravity)
+
+
 def compiled_kinematics(hand: Hand, names: tuple[str, ...], *, mass: bool = True,
                         gravity: bool = False):
-  """A jit-compiled ``fn(mx, qs) -> tuple[FingerKinematics]`` for the named fingers, cached per hand.
+  """A jit-compiled ``fn(mx, qs) -> tuple[FingerKinematics]`` for the named fingers.
 
   ``qs`` is a tuple of per-finger configurations in ``names`` order; ``mx`` the MJX model (pass
-  ``hand.mjx_model``, or a modified copy for design studies).
+  ``hand.mjx_model``, or a modified copy for design studies). Cached in :mod:`ftm_jax.cache` by the
+  hand's static chains and frame, so hands that share them share the program.
   """
-  cache = hand.__dict__.setdefault("_kinematics_cache", {})
-  key = (tuple(names), mass, gravity)
-  if key not in cache:
-    fingers = tuple(hand.finger(n) for n in names)
-    index = tuple(_index(f) for f in fingers)
-    qpos0, rot, org = hand.qpos0, hand.frame_rotation, hand.frame_origin
+  frame, chains = hand.frame, hand.chains(tuple(names))
 
-    def fn(mx, qs):
-      qpos = jnp.asarray(qpos0, mx.body_pos.dtype)
-      for f, q in zip(fingers, qs):
-        qpos = qpos.at[np.asarray(f.qpos_adr)].set(q)
-      return kinematics_from_qpos(mx, qpos, index, rot, org, mass=mass, gravity=gravity)
-    cache[key] = jax.jit(fn)
-  return cache[key]
+  def fn(mx, qs):
+    return chain_kinematics(mx, frame, chains, qs, mass=mass, gravity=gravity)
+  return cache.program(("hand.kinematics", frame, chains, mass, gravity), lambda: jax.jit(fn))
 
 
 def finger_kinematics(hand: Hand, finger: str, q, *, gravity: bool = False,

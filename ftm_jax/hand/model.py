@@ -7,15 +7,19 @@
 from __future__ import annotations
 
 import copy
-import functools
+import hashlib
 import importlib.resources
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import jax
 import mujoco
 import numpy as np
 
+from ftm_jax import cache
 from ftm_jax.errors import FtmError
+from ftm_jax.hand.chain import FingerChain, HandFrame
+from ftm_jax.hand.mjx_import import mjx
 from ftm_jax.hand.spec_file import FingerEntry, HandSpecFile, read_spec
 from ftm_jax.metrics.spec import FingerSpec
 
@@ -31,22 +35,35 @@ class Finger:
     name: finger name.
     joint_names: joint names, proximal to distal (the order of q, of C's rows and of the limits).
     spec: the core engine's :class:`FingerSpec` (coupling, limits, FMV, directions, weights).
-    qpos_adr: (m,) indices of the joints in the model's qpos.
-    dof_adr: (m,) indices of the joints in the model's qvel (rows of the Jacobian).
-    tip_body: body id the fingertip is fixed to.
-    tip_offset: (3,) fingertip position in that body's frame (m).
+    chain: its static :class:`~ftm_jax.hand.chain.FingerChain` (joint addresses, fingertip).
   """
   name: str
   joint_names: tuple[str, ...]
   spec: FingerSpec
-  qpos_adr: np.ndarray
-  dof_adr: np.ndarray
-  tip_body: int
-  tip_offset: np.ndarray
+  chain: FingerChain
 
   @property
   def num_joints(self) -> int:
     return len(self.joint_names)
+
+  @property
+  def qpos_adr(self) -> np.ndarray:
+    """(m,) indices of the joints in the model's qpos."""
+    return np.asarray(self.chain.qpos_adr)
+
+  @property
+  def dof_adr(self) -> np.ndarray:
+    """(m,) indices of the joints in the model's qvel (columns of the Jacobian)."""
+    return np.asarray(self.chain.dof_adr)
+
+  @property
+  def tip_body(self) -> int:
+    return self.chain.tip_body
+
+  @property
+  def tip_offset(self) -> np.ndarray:
+    """(3,) fingertip position in the tip body's frame (m)."""
+    return np.asarray(self.chain.tip_offset, np.float64)
 
   @property
   def q_min(self) -> np.ndarray:
@@ -57,22 +74,32 @@ class Finger:
     return np.asarray(self.spec.q_max)
 
 
-@dataclass(eq=False)
+def model_fingerprint(m: mujoco.MjModel) -> str:
+  """SHA-256 of a compiled model's binary form: equal for equal models, whatever object holds it."""
+  buf = np.empty(mujoco.mj_sizeModel(m), np.uint8)
+  mujoco.mj_saveModel(m, None, buf)
+  return hashlib.sha256(buf.tobytes()).hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
 class Hand:
   """A hand: its compiled MuJoCo model, its fingers by name and its hand frame.
 
   ``world = frame_rotation @ x_hand + frame_origin``; everything ftm_jax returns is in the hand frame.
+  A Hand is immutable and holds no compiled programs: those live in :mod:`ftm_jax.cache`, keyed by
+  the hand's static chains, so every Hand with the same chains shares them.
 
   Attributes:
     name: hand name.
     source: the spec file it was loaded from.
     mjcf: the MJCF file.
-    mj_model: the compiled ``mujoco.MjModel``.
+    mj_model: the compiled ``mujoco.MjModel`` (treat as read-only).
     fingers: finger name -> :class:`Finger`, in spec order.
     frame_rotation: (3, 3) hand-frame axes in world coordinates.
     frame_origin: (3,) hand-frame origin in world coordinates.
     qpos0: (nq,) reference configuration; joints outside the fingers stay there.
     spec_text: the spec file's text, recorded in maps.
+    fingerprint: :func:`model_fingerprint` of ``mj_model``.
   """
   name: str
   source: Path
@@ -83,19 +110,32 @@ class Hand:
   frame_origin: np.ndarray
   qpos0: np.ndarray
   spec_text: str = field(repr=False, default="")
+  fingerprint: str = field(repr=False, default="")
 
-  @functools.cached_property
+  def __post_init__(self):
+    if not self.fingerprint:
+      object.__setattr__(self, "fingerprint", model_fingerprint(self.mj_model))
+
+  @property
+  def frame(self) -> HandFrame:
+    """The static :class:`~ftm_jax.hand.chain.HandFrame` (qpos0, frame) that programs close over."""
+    return HandFrame.of(self.qpos0, self.frame_rotation, self.frame_origin)
+
+  def chains(self, names=None) -> tuple[FingerChain, ...]:
+    """The :class:`~ftm_jax.hand.chain.FingerChain` of the named fingers (default: all)."""
+    names = tuple(self.fingers) if names is None else names
+    return tuple(self.finger(n).chain for n in names)
+
+  @property
   def mjx_model(self):
-    """The MJX model (collisions switched off: ftm_jax needs none).
+    """The MJX model in JAX's current default float type (collisions switched off: no step here
+    needs them), put on the device once per model and dtype (:mod:`ftm_jax.cache`)."""
+    dtype = str(jax.numpy.result_type(float))
 
-    Built on first use with concrete arrays, also when that first use is inside a ``jax.jit`` trace
-    (else the cached model would hold that trace's tracers).
-    """
-    import jax
-
-    from ftm_jax.hand.mjx_import import mjx  # imported here: loading a hand needs no JAX device
-    with jax.ensure_compile_time_eval():
-      return mjx().put_model(_kinematic_copy(self.mj_model))
+    def build():
+      with jax.ensure_compile_time_eval():
+        return mjx().put_model(_kinematic_copy(self.mj_model))
+    return cache.program(("hand.mjx_model", self.fingerprint, dtype), build)
 
   def finger(self, name: str) -> Finger:
     if name not in self.fingers:
@@ -234,10 +274,10 @@ def _build_finger(m, entry: FingerEntry, path) -> Finger:
   spec = FingerSpec(entry.coupling, f_min, f_max, entry.fmv, entry.directions, entry.weights,
                     q_min, q_max, actuation=entry.actuation, name=name, source=path,
                     constraints=getattr(entry, "constraints", None))
-  return Finger(name=name, joint_names=entry.joints, spec=spec,
-                qpos_adr=np.array([m.jnt_qposadr[j] for j in jids]),
-                dof_adr=np.array([m.jnt_dofadr[j] for j in jids]),
-                tip_body=tip_body, tip_offset=np.asarray(tip_offset, np.float64))
+  chain = FingerChain(name=name, qpos_adr=tuple(int(m.jnt_qposadr[j]) for j in jids),
+                      dof_adr=tuple(int(m.jnt_dofadr[j]) for j in jids), tip_body=int(tip_body),
+                      tip_offset=tuple(float(x) for x in np.asarray(tip_offset, np.float64)))
+  return Finger(name=name, joint_names=entry.joints, spec=spec, chain=chain)
 
 
 def hand_from_spec(spec: HandSpecFile) -> Hand:
@@ -287,14 +327,3 @@ def load_hand(name_or_path="shadow") -> Hand:
   if key in BUNDLED:
     return hand_from_spec(read_spec(bundled_spec_path(key)))
   return hand_from_spec(read_spec(Path(name_or_path)))
-
-
-def mj_data_at(hand: Hand, q: dict) -> mujoco.MjData:
-  """MuJoCo C-API data after ``mj_kinematics`` with the given fingers at ``q`` (finger name -> (m,)
-  configuration) and every other joint at ``hand.qpos0``."""
-  d = mujoco.MjData(hand.mj_model)
-  d.qpos[:] = hand.qpos0
-  for n, qn in q.items():
-    d.qpos[hand.finger(n).qpos_adr] = np.asarray(qn, np.float64)
-  mujoco.mj_kinematics(hand.mj_model, d)
-  return d

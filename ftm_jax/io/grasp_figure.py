@@ -12,9 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
+import mujoco
+
+from ftm_jax.errors import FtmError
 from ftm_jax.grasp import problem as gp
 from ftm_jax.grasp.search import GraspResult
-from ftm_jax.hand.model import Hand, mj_data_at
+from ftm_jax.hand.model import Hand
+from ftm_jax.hand.mujoco_c import mj_data_at
 
 COLOURS = {"thumb": "tab:red", "index": "tab:blue", "middle": "tab:green", "ring": "tab:purple",
            "little": "tab:orange"}
@@ -34,7 +38,6 @@ def finger_polylines(hand: Hand, q: dict) -> dict:
   Returns:
     finger name -> polyline points (m).
   """
-  import mujoco
   m = hand.mj_model
   d = mj_data_at(hand, q)
   rot, org = np.asarray(hand.frame_rotation), np.asarray(hand.frame_origin)
@@ -84,12 +87,10 @@ def grasp_figure(hand: Hand, maps: dict, problem: gp.GraspProblem, result: Grasp
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
 
-  from ftm_jax.errors import FtmError
   if not result.feasible:
     raise FtmError("the grasp result is not feasible: nothing to draw", field="result")
   if q is None:
-    from ftm_jax.grasp.verify import _start_configuration
-    q = {n: _start_configuration(maps[n], result.contacts[n]) for n in problem.fingers}
+    q = {n: maps[n].stored_q(result.contacts[n]) for n in problem.fingers}
   rng = np.random.default_rng(seed)
   fig = plt.figure(figsize=(9, 8))
   ax = fig.add_subplot(projection="3d")

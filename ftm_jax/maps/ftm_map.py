@@ -20,6 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ftm_jax.errors import FtmError
+from ftm_jax.maps import pose as pose_mod
+from ftm_jax.maps.grid import Grid, trilinear
 
 SCHEMA = 1
 ARRAYS = ("reachable", "q", "fi", "dmi", "jli", "ftm", "radius", "peak_forces", "counts")
@@ -35,8 +37,7 @@ class FtmMap:
   Attributes:
     finger: finger name.
     joint_names: the finger's joints, the order of ``q``'s last axis.
-    origin: (3,) centre of voxel (0, 0, 0), hand frame (m).
-    voxel_size: voxel edge (m).
+    grid: the :class:`~ftm_jax.maps.grid.Grid` (origin, voxel size, shape) in the hand frame.
     reachable: (nx, ny, nz) bool.
     q: (nx, ny, nz, m) best configuration per voxel.
     fi: (nx, ny, nz) Force Index of that configuration (N), eq. 17.
@@ -53,8 +54,7 @@ class FtmMap:
   """
   finger: str
   joint_names: tuple[str, ...]
-  origin: np.ndarray
-  voxel_size: float
+  grid: Grid
   reachable: np.ndarray
   q: np.ndarray
   fi: np.ndarray
@@ -70,6 +70,15 @@ class FtmMap:
   metadata: dict = field(default_factory=dict)
 
   @property
+  def origin(self) -> np.ndarray:
+    """(3,) centre of voxel (0, 0, 0), hand frame (m)."""
+    return np.asarray(self.grid.origin)
+
+  @property
+  def voxel_size(self) -> float:
+    return float(self.grid.voxel_size)
+
+  @property
   def shape(self) -> tuple[int, int, int]:
     return tuple(int(s) for s in self.reachable.shape)
 
@@ -79,14 +88,27 @@ class FtmMap:
 
   def centers(self) -> np.ndarray:
     """(nx, ny, nz, 3) voxel centres in the hand frame."""
-    idx = np.stack(np.meshgrid(*[np.arange(s) for s in self.shape], indexing="ij"), axis=-1)
-    return self.origin + self.voxel_size * idx
+    return self.grid.centers()
 
   def voxel_of(self, points) -> tuple[np.ndarray, np.ndarray]:
     """Integer voxel indices (..., 3) of points (..., 3) and whether each lies inside the grid."""
-    idx = np.rint((np.asarray(points) - self.origin) / self.voxel_size).astype(np.int64)
-    inside = np.all((idx >= 0) & (idx < np.asarray(self.shape)), axis=-1)
-    return idx, inside
+    return self.grid.index_of(points)
+
+  def stored_q(self, point) -> np.ndarray:
+    """The stored configuration of the voxel containing ``point`` (3,), or of the nearest reachable
+    voxel when that one is unreachable or off the grid.
+
+    Raises:
+      FtmError: if the map has no reachable voxel.
+    """
+    idx, inside = self.voxel_of(point)
+    if inside and self.reachable[tuple(idx)]:
+      return np.asarray(self.q[tuple(idx)], np.float64)
+    if not self.reachable.any():
+      raise FtmError("the map has no reachable voxel", finger=self.finger, field="reachable")
+    centres = self.centers()[self.reachable]
+    k = int(np.argmin(np.linalg.norm(centres - np.asarray(point), axis=1)))
+    return np.asarray(self.q[self.reachable][k], np.float64)
 
   def summary(self) -> dict:
     """Ranges of the metrics over reachable voxels (the CLI's table row)."""
@@ -116,19 +138,19 @@ class FtmMap:
     """
     if field not in QUERY_FIELDS:
       raise ValueError(f"field must be one of {QUERY_FIELDS}, got {field!r}")
-    grid = jnp.where(jnp.asarray(self.reachable), jnp.asarray(getattr(self, field)), outside)
-    return trilinear(grid, jnp.asarray(self.origin), self.voxel_size, points, outside)
+    values = jnp.where(jnp.asarray(self.reachable), jnp.asarray(getattr(self, field)), outside)
+    return trilinear(values, jnp.asarray(self.origin, values.dtype), self.voxel_size, points,
+                     outside)
 
   def reach(self, points):
     """Trilinear interpolation of the reachable mask (1 inside, 0 outside), for penalties."""
-    grid = jnp.asarray(self.reachable, dtype=jnp.result_type(float))
-    return trilinear(grid, jnp.asarray(self.origin), self.voxel_size, points, 0.0)
+    values = jnp.asarray(self.reachable, dtype=jnp.result_type(float))
+    return trilinear(values, jnp.asarray(self.origin, values.dtype), self.voxel_size, points, 0.0)
 
   def best_pose(self, hand, targets, **kwargs):
     """The stored best pose for fingertip targets (T, 3), refined by IK onto them, with its metrics;
     see :func:`ftm_jax.maps.pose.best_pose` (keyword arguments are passed on)."""
-    from ftm_jax.maps.pose import best_pose
-    return best_pose(self, hand, targets, **kwargs)
+    return pose_mod.best_pose(self, hand, targets, **kwargs)
 
   # --- files ---------------------------------------------------------------------------------
 
@@ -159,29 +181,6 @@ class FtmMap:
       np.savez_compressed(fh, metadata=np.asarray(json.dumps(meta)), **arrays)
     tmp.replace(path)
     return path
-
-
-def trilinear(grid, origin, voxel_size, points, outside=0.0):
-  """Trilinear interpolation of ``grid`` (nx, ny, nz) with node (i,j,k) at ``origin + h*(i,j,k)``.
-
-  Nodes off the grid count as ``outside``. Differentiable in ``points`` (piecewise linear).
-  """
-  points = jnp.asarray(points, grid.dtype)
-  shape = jnp.asarray(grid.shape)
-  x = (points - origin) / voxel_size
-  base = jnp.floor(x)
-  t = x - base
-  base = base.astype(jnp.int32)
-  out = jnp.zeros(points.shape[:-1], grid.dtype)
-  for corner in range(8):
-    off = jnp.asarray([(corner >> 2) & 1, (corner >> 1) & 1, corner & 1], jnp.int32)
-    idx = base + off
-    ok = jnp.all((idx >= 0) & (idx < shape), axis=-1)
-    safe = jnp.clip(idx, 0, shape - 1)
-    val = jnp.where(ok, grid[safe[..., 0], safe[..., 1], safe[..., 2]], outside)
-    w = jnp.prod(jnp.where(off == 1, t, 1.0 - t), axis=-1)
-    out = out + w * val
-  return out
 
 
 def load_map(path) -> FtmMap:
@@ -220,8 +219,9 @@ def load_map(path) -> FtmMap:
   # voxel_size stays: build_map records it in the metadata too (a round trip keeps the metadata)
   meta_out = {k: v for k, v in meta.items()
               if k not in ("schema", "finger", "joint_names", "origin", "shape", "r_max")}
-  return FtmMap(finger=meta["finger"], joint_names=tuple(meta["joint_names"]),
-                origin=np.asarray(meta["origin"]), voxel_size=float(meta["voxel_size"]),
+  grid = Grid(origin=np.asarray(meta["origin"], np.float64),
+              voxel_size=float(meta["voxel_size"]), shape=shape)
+  return FtmMap(finger=meta["finger"], joint_names=tuple(meta["joint_names"]), grid=grid,
                 r_max=float(meta["r_max"]), directions=data["directions"],
                 weights=data["weights"], metadata=meta_out,
                 **{k: data[k] for k in ARRAYS})

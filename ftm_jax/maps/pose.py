@@ -5,16 +5,17 @@ in the voxel (paper Sec. III-E): "by storing the pose associated with the most f
 for each voxel, we reduce the computational burden of online nullspace IK calculation and grasp
 planning". For a target x in the hand frame, :func:`best_pose` takes that configuration (its tip lies
 within the voxel, at most ``sqrt(3) * voxel_size`` from x), moves it onto x by at most ``iterations``
-damped-least-squares steps (:func:`ftm_jax.maps.build.dls_step`, the minimum-norm correction, so the
+damped-least-squares steps (:func:`ftm_jax.hand.ik.dls_step`, the minimum-norm correction, so the
 pose stays next to the stored optimum in the nullspace; joints a step would push past a limit are
 held there and the step re-solved without them; a step that does not reduce the tip error is rejected
 and the damping raised, as in Levenberg-Marquardt), and evaluates FI (eq. 17), DMI
 (``R / map.r_max``, eq. 20), JLI (eq. 23) and FtM (eq. 24) at the refined configuration, with the
 map's force model and gravity setting.
 
-Everything runs in one jit-compiled program per (hand, finger, number of targets, grid shape,
-settings), cached on the Hand; the number of iterations and the map's arrays are arguments, so maps
-of the same finger and grid share it. Targets whose voxel is off the grid or unreachable are flagged
+Everything runs in one jit-compiled program per (finger chain, number of targets, grid shape,
+settings), kept in :mod:`ftm_jax.cache`; the number of iterations and the map's arrays are
+arguments, so maps of the same finger and grid share it. :func:`pose_table` puts a map's tables on
+the device once for repeated lookups. Targets whose voxel is off the grid or unreachable are flagged
 (``reachable`` False): their q is the map's stored zeros, their metrics 0, never NaN.
 
 References:
@@ -29,10 +30,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ftm_jax import cache
 from ftm_jax.errors import FtmError
-from ftm_jax.hand.kinematics import _index, kinematics_from_qpos
-from ftm_jax.maps.build import dls_step
-from ftm_jax.metrics import composite
+from ftm_jax.hand.ik import clamped_step
+from ftm_jax.hand.kinematics import chain_kinematics
+from ftm_jax.maps.grid import voxel_ijk
+from ftm_jax.metrics import composite, dynamic
 
 #: Most DLS iterations (the loop stops once every target has converged or stalled): the stored tip is
 #: at most sqrt(3) voxels away; 22 steps brought every one of 3,000 reachable targets of the index
@@ -81,40 +84,56 @@ class PoseResult(NamedTuple):
   steps: jnp.ndarray
 
 
-def _clamped_step(jac, err, q, q_min, q_max, damping, max_step):
-  """:func:`dls_step`, then the same step again with the joints it clipped at a limit held there
-  (their Jacobian columns removed), so the free joints make up for them ("joint clamping")."""
-  first = dls_step(jac, err, q, q_min, q_max, damping=damping, max_step=max_step)
-  span = q_max - q_min
-  blocked = (first <= q_min + 2e-6 * span) | (first >= q_max - 2e-6 * span)
-  second = dls_step(jnp.where(blocked[None, :], 0.0, jac), err, q, q_min, q_max, damping=damping,
-                    max_step=max_step)
-  return jnp.where(blocked, first, second)
+class PoseTable(NamedTuple):
+  """A map's lookup tables on the device (:func:`pose_table`), for repeated :func:`best_pose` calls.
+
+  Attributes:
+    finger: the map's finger.
+    joint_names: its joints.
+    shape: the grid shape (static).
+    q: (nx, ny, nz, m) stored configurations.
+    reachable: (nx, ny, nz) bool.
+    origin: (3,) grid origin.
+    voxel_size: () voxel edge.
+    r_max: () the map's R_max.
+    model: the map's force model.
+    gravity: the map's gravity setting.
+  """
+  finger: str
+  joint_names: tuple
+  shape: tuple
+  q: jnp.ndarray
+  reachable: jnp.ndarray
+  origin: jnp.ndarray
+  voxel_size: jnp.ndarray
+  r_max: jnp.ndarray
+  model: str
+  gravity: bool
 
 
-def _program(hand, finger: str, num_targets: int, shape, *, damping: float, max_step: float,
+def pose_table(ftm_map, dtype=None) -> PoseTable:
+  """The map's tables put on the device once (pass ``table=`` to :func:`best_pose`)."""
+  dt = dtype or jnp.result_type(float)
+  meta = ftm_map.metadata or {}
+  return PoseTable(ftm_map.finger, tuple(ftm_map.joint_names), tuple(ftm_map.shape),
+                   jnp.asarray(ftm_map.q, dt), jnp.asarray(ftm_map.reachable, bool),
+                   jnp.asarray(ftm_map.origin, dt), jnp.asarray(ftm_map.voxel_size, dt),
+                   jnp.asarray(ftm_map.r_max, dt), meta.get("model", "projection"),
+                   bool(meta.get("gravity", False)))
+
+
+def _program(frame, chain, num_targets: int, shape, *, damping: float, max_step: float,
              model: str, gravity: bool, tolerance: float):
-  """The jit-compiled lookup + refinement + assessment, cached on the Hand."""
-  cache = hand.__dict__.setdefault("_pose_programs", {})
-  dtype = str(hand.mjx_model.body_pos.dtype)
-  key = (finger, int(num_targets), tuple(shape), float(damping), float(max_step), model,
-         bool(gravity), float(tolerance), dtype)
-  if key in cache:
-    return cache[key]
-  f = hand.finger(finger)
-  index = (_index(f),)
-  qpos_adr = np.asarray(f.qpos_adr)
-  qpos0, rot, org = hand.qpos0, hand.frame_rotation, hand.frame_origin
+  """The jit-compiled lookup + refinement + assessment (kept in :mod:`ftm_jax.cache`)."""
   shape_np = np.asarray(shape, np.int32)
 
   def kin(mx, q, mass):
-    qpos = jnp.asarray(qpos0, mx.body_pos.dtype).at[qpos_adr].set(q)
-    return kinematics_from_qpos(mx, qpos, index, rot, org, mass=mass, gravity=gravity and mass)[0]
+    return chain_kinematics(mx, frame, (chain,), (q,), mass=mass, gravity=gravity and mass)[0]
 
   def run(mx, spec, q_table, reach_table, origin, voxel_size, r_max, targets, iterations):
     dt = mx.body_pos.dtype
     targets = targets.astype(dt)
-    idx = jnp.rint((targets - origin.astype(dt)) / voxel_size.astype(dt)).astype(jnp.int32)
+    idx = voxel_ijk(targets, origin.astype(dt), voxel_size.astype(dt))
     inside = jnp.all((idx >= 0) & (idx < jnp.asarray(shape_np)), axis=-1)
     safe = jnp.clip(idx, 0, jnp.asarray(shape_np) - 1)
     reach = inside & reach_table[safe[:, 0], safe[:, 1], safe[:, 2]]
@@ -137,8 +156,8 @@ def _program(hand, finger: str, num_targets: int, shape, *, damping: float, max_
       pick = lambda new, old: jnp.where(ok.reshape(ok.shape + (1,) * (new.ndim - 1)), new, old)
       best, e_best, jac_best = pick(cand, best), pick(e_c, e_best), pick(jac_c, jac_best)
       lam = jnp.clip(jnp.where(ok, lam / 3.0, lam * 4.0), damping * 1e-2, LAMBDA_MAX)
-      cand = jax.vmap(lambda j, ee, qq, la: _clamped_step(j, ee, qq, q_min, q_max, la,
-                                                         max_step))(jac_best, e_best, best, lam)
+      cand = jax.vmap(lambda j, ee, qq, la: clamped_step(j, ee, qq, q_min, q_max, la,
+                                                        max_step))(jac_best, e_best, best, lam)
       cand = jnp.where(reach[:, None], cand, stored)  # unreachable targets keep the stored zeros
       return i + 1, best, e_best, jac_best, cand, lam, gain
 
@@ -163,8 +182,7 @@ def _program(hand, finger: str, num_targets: int, shape, *, damping: float, max_
     a = composite.assess_batch(spec, k.jac, k.mass, q, bias=k.gravity if gravity else None,
                                model=model)
     err = jnp.sqrt(jnp.sum((k.tip - targets) ** 2, axis=-1))
-    rm = r_max.astype(dt)
-    dmi = jnp.where(rm > 0, a.radius / jnp.where(rm > 0, rm, 1.0), 0.0)
+    dmi = dynamic.dynamic_manipulability_index(a.radius, r_max.astype(dt))
     zero = lambda x: jnp.where(reach.reshape(reach.shape + (1,) * (x.ndim - 1)), x, 0.0)
     fi, radius, jli, dmi = zero(a.fi), zero(a.radius), zero(a.jli), zero(dmi)
     return PoseResult(
@@ -173,8 +191,7 @@ def _program(hand, finger: str, num_targets: int, shape, *, damping: float, max_
         radius=radius, peak_forces=zero(a.peak_forces), voxel=safe, stored_q=stored,
         steps=jnp.maximum(steps - 1, 0))
 
-  cache[key] = jax.jit(run)
-  return cache[key]
+  return jax.jit(run)
 
 
 def check_map_hand(ftm_map, hand) -> None:
@@ -191,11 +208,12 @@ def check_map_hand(ftm_map, hand) -> None:
 
 
 def best_pose(ftm_map, hand, targets, *, iterations: int = ITERATIONS, damping: float = 1e-2,
-              max_step: float = 0.01, tolerance: float = TOLERANCE) -> PoseResult:
+              max_step: float = 0.01, tolerance: float = TOLERANCE,
+              table: PoseTable | None = None) -> PoseResult:
   """The map's best configuration for each fingertip target, refined so the tip reaches the target.
   For target x: voxel ``rint((x - origin) / voxel_size)``; its stored best q (greatest FtM); then
   ``iterations`` DLS steps ``dq = J^T (J J^T + λ^2 I)^{-1} (x - tip(q))`` within the joint limits
-  (:func:`ftm_jax.maps.build.dls_step`), each accepted only if it reduces the tip error (otherwise
+  (:func:`ftm_jax.hand.ik.dls_step`), each accepted only if it reduces the tip error (otherwise
   the damping is raised 4x and the step retried from the same q; an accepted step lowers it 3x), so
   the error never exceeds that of the stored pose; then FI, DMI = R / ``map.r_max``, JLI and FtM at
   the refined q (eqs. 17, 20, 23, 24) with the map's ``model`` and ``gravity`` settings.
@@ -208,6 +226,8 @@ def best_pose(ftm_map, hand, targets, *, iterations: int = ITERATIONS, damping: 
     damping: initial DLS damping factor (``λ^2 = damping^2 tr(J J^T) / 3``), adapted per target.
     max_step: largest task-space correction per step (m).
     tolerance: tip error below which ``converged`` is True (m).
+    table: the map's :func:`pose_table` (default: made now; pass one to skip the transfer of the
+      map's tables to the device on repeated calls).
 
   Returns:
     A :class:`PoseResult` (fields with a leading T axis; none for a single (3,) target). Targets off
@@ -227,21 +247,17 @@ def best_pose(ftm_map, hand, targets, *, iterations: int = ITERATIONS, damping: 
     raise ValueError(f"targets must have shape (T, 3) or (3,), got {np.shape(targets)}")
   if iterations < 0:
     raise ValueError(f"iterations must be >= 0, got {iterations}")
-  meta = ftm_map.metadata or {}
-  model = meta.get("model", "projection")
-  gravity = bool(meta.get("gravity", False))
-  fn = _program(hand, ftm_map.finger, len(pts), ftm_map.shape, damping=damping,
-                max_step=max_step, model=model, gravity=gravity, tolerance=tolerance)
   mx = hand.mjx_model
   dt = mx.body_pos.dtype
-  cached = ftm_map.__dict__.setdefault("_device_arrays", {})
-  if str(dt) not in cached:  # the map's tables, put on the device once
-    cached[str(dt)] = (jnp.asarray(ftm_map.q, dt), jnp.asarray(ftm_map.reachable, bool),
-                       jnp.asarray(ftm_map.origin, dt), jnp.asarray(ftm_map.voxel_size, dt),
-                       jnp.asarray(ftm_map.r_max, dt))
-  q_table, reach_table, origin, voxel, r_max = cached[str(dt)]
-  out = fn(mx, hand.finger(ftm_map.finger).spec, q_table, reach_table, origin, voxel, r_max,
-           jnp.asarray(pts, dt), jnp.asarray(iterations, jnp.int32))
+  table = pose_table(ftm_map, dt) if table is None else table
+  frame, chain = hand.frame, hand.finger(table.finger).chain
+  settings = dict(damping=float(damping), max_step=float(max_step), model=table.model,
+                  gravity=table.gravity, tolerance=float(tolerance))
+  fn = cache.program(("maps.best_pose", frame, chain, len(pts), table.shape,
+                      tuple(sorted(settings.items()))),
+                     lambda: _program(frame, chain, len(pts), table.shape, **settings))
+  out = fn(mx, hand.finger(table.finger).spec, table.q, table.reachable, table.origin,
+           table.voxel_size, table.r_max, jnp.asarray(pts, dt), jnp.asarray(iterations, jnp.int32))
   if single:
     out = out._replace(**{f: getattr(out, f)[0] for f in PoseResult._fields if f != "steps"})
   return out

@@ -48,13 +48,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ftm_jax import cache
 from ftm_jax.errors import FtmError
 from ftm_jax.geometry import linalg
-from ftm_jax.hand.kinematics import kinematics_from_qpos
+from ftm_jax.hand.chain import FingerChain, HandFrame
+from ftm_jax.hand.ik import nullspace_basis, refine_step
+from ftm_jax.hand.kinematics import chain_kinematics
 from ftm_jax.hand.model import Hand
-from ftm_jax.maps.build import _problem, _qpos
 from ftm_jax.maps.ftm_map import FtmMap
-from ftm_jax.metrics import composite
+from ftm_jax.maps.grid import voxel_ijk
+from ftm_jax.metrics import composite, dynamic
 
 
 class RefineParams(NamedTuple):
@@ -193,76 +196,11 @@ class _Best(NamedTuple):
   peak_forces: jnp.ndarray
 
 
-def nullspace_basis(jac, *, rank: int = 3):
-  """Orthonormal basis (m, m - rank) of the nullspace of a (rank, m) Jacobian of full row rank.
-
-  Greedy Gram-Schmidt on the columns of the projector ``N = I - J^T (J J^T)^{-1} J``: the column of
-  largest norm is normalised and deflated, ``m - rank`` times (unrolled; no derivative is taken
-  through it).
-
-  Args:
-    jac: (rank, m) Jacobian.
-    rank: its number of rows.
-
-  Returns:
-    (m, m - rank) basis U with ``J U ~ 0`` and ``U^T U = I``.
-  """
-  chex.assert_rank(jac, 2)
-  m = jac.shape[1]
-  dt = jac.dtype
-  gram = jac @ jac.T
-  scale = jnp.trace(gram) / rank
-  inv_j = linalg.spd_solve(gram + 1e-9 * scale * jnp.eye(rank, dtype=dt), jac)  # (rank, m)
-  proj = jnp.eye(m, dtype=dt) - jac.T @ inv_j
-  basis = []
-  for _ in range(m - rank):
-    norms = jnp.sum(proj * proj, axis=0)
-    col = jnp.take(proj, jnp.argmax(norms), axis=1)
-    u = col / jnp.sqrt(jnp.maximum(jnp.max(norms), jnp.finfo(dt).tiny))
-    basis.append(u)
-    proj = proj - u[:, None] * (u @ proj)[None, :]
-  return jnp.stack(basis, axis=1)
-
-
-def refine_step(jac, tip, target, q, ascent, q_min, q_max, alpha, correction, damping):
-  """One refinement step of a single configuration.
-
-  ``q + alpha * ascent / |ascent| + J^T (J J^T + lambda^2 I)^{-1} correction (target - tip)``,
-  clipped strictly inside the limits.
-
-  Args:
-    jac: (3, m) fingertip Jacobian.
-    tip: (3,) fingertip position.
-    target: (3,) voxel centre.
-    q: (m,) configuration.
-    ascent: (m,) the projected gradient ``N grad`` (an ascent direction in the nullspace).
-    q_min: (m,) lower limits.
-    q_max: (m,) upper limits.
-    alpha: nullspace step length (rad).
-    correction: fraction of ``target - tip`` to remove (DLS).
-    damping: DLS damping factor, ``lambda^2 = damping^2 tr(J J^T) / 3``.
-
-  Returns:
-    (m,) the next configuration.
-  """
-  chex.assert_rank([jac, ascent, q], [2, 1, 1])
-  dt = jac.dtype
-  norm = jnp.linalg.norm(ascent)
-  ok = norm > jnp.finfo(dt).tiny
-  dq = jnp.where(ok, alpha / jnp.where(ok, norm, 1.0), 0.0) * ascent
-  gram = jac @ jac.T
-  lam = damping ** 2 * jnp.trace(gram) / 3.0
-  err = correction * (target - tip)
-  dq = dq + jac.T @ linalg.spd_solve(gram + lam * jnp.eye(3, dtype=dt), err[:, None])[:, 0]
-  span = q_max - q_min
-  return jnp.clip(q + dq, q_min + 1e-6 * span, q_max - 1e-6 * span)
-
-
 DERIVATIVES = ("jvp", "central")
 
 
-def _refine_program(hand: Hand, names, *, iterations: int, model: str, gravity: bool,
-                    derivative: str):
+def _refine_program(frame: HandFrame, chains: tuple[FingerChain, ...], *, iterations: int,
+                    model: str, gravity: bool, derivative: str):
   """``run(mx, specs, params, items) -> tuple[_Best]`` (leading axes: chunks, chunk).
 
   ``derivative="jvp"``: ``jax.linearize`` of the MJX kinematics, then the JVP of ``log(JLI R FI)``
@@ -273,20 +211,16 @@ def _refine_program(hand: Hand, names, *, iterations: int, model: str, gravity: 
   extra forward evaluations in one batch), then ``N grad`` with N from the Jacobian at q. No
   derivative program through MJX: it compiles ~3x faster, runs ~2x slower.
   """
-  prob = _problem(hand, names)
-  dims = prob.dims
+  dims = tuple(c.num_joints for c in chains)
   m_max = max(dims)
   k_max = max(m - 3 for m in dims)
 
   def kin_batch(mx, qs):
-    def one(*q):
-      return kinematics_from_qpos(mx, _qpos(hand, prob, mx, q), prob.index, hand.frame_rotation,
-                                  hand.frame_origin, mass=True, gravity=gravity)
-    return jax.vmap(one)(*qs)
+    return jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=True,
+                                                gravity=gravity))(*qs)
 
   def inside(tip, it):
-    idx = jnp.rint((tip - it.origin) / it.voxel).astype(jnp.int32)
-    return jnp.all(idx == it.index, axis=-1) & it.live
+    return jnp.all(voxel_ijk(tip, it.origin, it.voxel) == it.index, axis=-1) & it.live
 
   def chunk_fn(mx, specs, params, items):
     dtype = mx.body_pos.dtype
@@ -397,7 +331,7 @@ def _refine_program(hand: Hand, names, *, iterations: int, model: str, gravity: 
   return jax.jit(run)
 
 
-def _select(m: FtmMap, voxels) -> np.ndarray:
+def select_voxels(m: FtmMap, voxels) -> np.ndarray:
   """Flat indices of the reachable voxels to refine."""
   flat = np.flatnonzero(m.reachable.reshape(-1))
   if voxels is None:
@@ -462,7 +396,8 @@ def refine_maps(hand: Hand, maps, *, iterations: int = 24, step: float = 0.05,
     raise FtmError(f"must be >= 1, got {iterations}", field="iterations")
   if derivative not in DERIVATIVES:
     raise FtmError(f"expected one of {DERIVATIVES}, got {derivative!r}", field="derivative")
-  sel = {n: _select(mp[n], voxels.get(n) if isinstance(voxels, dict) else voxels) for n in names}
+  sel = {n: select_voxels(mp[n], voxels.get(n) if isinstance(voxels, dict) else voxels)
+         for n in names}
   count = max(1, max(len(s) for s in sel.values()))
   chunk = int(min(chunk_size, count))
   n_chunks = math.ceil(count / chunk)
@@ -481,14 +416,14 @@ def refine_maps(hand: Hand, maps, *, iterations: int = 24, step: float = 0.05,
                         jnp.asarray(shape(live)), jnp.asarray(m.origin, dtype),
                         jnp.asarray(m.voxel_size, dtype)))
   t0 = time.perf_counter()
-  cache = hand.__dict__.setdefault("_refine_programs", {})
-  ckey = (names, n_chunks, chunk, int(iterations), model, gravity, derivative, str(dtype))
-  if ckey not in cache:
-    cache[ckey] = _refine_program(hand, names, iterations=int(iterations), model=model,
-                                  gravity=gravity, derivative=derivative)
+  frame, chains = hand.frame, hand.chains(names)
+  program = cache.program(
+      ("maps.refine", frame, chains, int(iterations), model, gravity, derivative),
+      lambda: _refine_program(frame, chains, iterations=int(iterations), model=model,
+                              gravity=gravity, derivative=derivative))
   specs = tuple(hand.finger(n).spec for n in names)
   params = RefineParams(*(jnp.asarray(x, dtype) for x in (step, correction, damping, fd_step)))
-  outs = jax.device_get(cache[ckey](mx, specs, params, tuple(items)))
+  outs = jax.device_get(program(mx, specs, params, tuple(items)))
   settings = {"iterations": int(iterations), "step": float(step), "correction": float(correction),
               "damping": float(damping), "derivative": derivative, "chunk_size": int(chunk),
               "voxels": ("all reachable" if voxels is None else int(voxels)
@@ -507,9 +442,8 @@ def _merge(m: FtmMap, sel: np.ndarray, out: _Best, settings: dict, min_gain: flo
   flat = lambda x: np.asarray(x).reshape((-1,) + np.shape(x)[2:])[:k]
   q, _, inside, fi, radius, jli, pf = (flat(x) for x in out)
   dt = m.ftm.dtype
-  r_max = np.asarray(m.r_max, dt)
-  dmi = (radius.astype(dt) / r_max) if m.r_max > 0 else np.zeros(k, dt)
-  ftm = jli.astype(dt) * dmi * fi.astype(dt)
+  dmi = np.asarray(dynamic.dynamic_manipulability_index(radius.astype(dt), np.asarray(m.r_max, dt)))
+  ftm = np.asarray(composite.fingertip_manipulability(fi.astype(dt), dmi, jli.astype(dt)))
   old = m.ftm.reshape(-1)[sel]
   accept = inside & np.isfinite(ftm) & (ftm > old) & (ftm > old * (1.0 + min_gain))
   idx = sel[accept]

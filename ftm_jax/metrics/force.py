@@ -102,6 +102,6 @@ def peak_forces_batched(jac, coupling, f_min, f_max, directions, *, model="proje
 
 def weighted_mean(values, weights):
   """``sum_i w_i v_i / sum_i w_i`` over the leading axis of values (r, *batch): eq. 17's ``1/||w||``
-  read as the L1 norm (NOTES.md)."""
+  read as the L1 norm (docs/conventions.md)."""
   weights = linalg.pad_batch(linalg.as_float(weights), 1, jnp.ndim(values) - 1)
   return linalg.sum_leading(weights * values) / jnp.sum(weights, axis=0)

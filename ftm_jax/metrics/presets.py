@@ -1,11 +1,11 @@
-"""The paper's Shadow Hand presets as data (Sec. IV, eqs. 25-31) and NOTES.md's settled choices.
+"""The paper's Shadow Hand presets as data (Sec. IV, eqs. 25-31) and the settled choices of docs/conventions.md.
 
 Rows of the coupling matrices run from the proximal joint to the distal one (row 1 is crossed by every
 tendon); columns are tendons. Entries are signs; the moment arm (metres) scales them.
 
 References:
   Li et al. 2024, eqs. 25 (C4), 29 (C5), 26/30/31 (FMVs), 27 (D), 28/31 (w). Moment arm 10 mm and
-  the L1 weight norm: ``shared/reference/NOTES.md``.
+  the L1 weight norm: ``docs/conventions.md``.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ C5 = np.array([
 
 COUPLINGS = {"C4": C4, "C5": C5}
 
-#: NOTES.md: 10 mm moment arm reproduces the paper's force scale.
+#: docs/conventions.md: a 10 mm moment arm reproduces the paper's force scale.
 MOMENT_ARM = 0.01
 #: Sec. IV: every tendon between 0.5 N and 100 N.
 F_MIN = 0.5

@@ -5,12 +5,13 @@ import pytest
 
 from design_setup import FINGER, UNDER_PALM
 from ftm_jax.design import objective as O
+from ftm_jax.hand.kinematics import compiled_kinematics
 from ftm_jax.design import optimize as opt
 from ftm_jax.errors import FtmError
 
 
 def test_scores_of_a_map(problem, index_map):
-  grid = O.grid_of(index_map)
+  grid = index_map.grid
   m = index_map
   assert O.score_map(m, "workspace") == pytest.approx(m.ftm[m.reachable].mean(), rel=1e-12)
   box = O.box_objective(grid, *UNDER_PALM)
@@ -39,7 +40,8 @@ def test_design_hand(problem):
   assert np.linalg.norm(hand.mj_model.body_pos[ids], axis=1) == pytest.approx(d0.lengths)
   np.testing.assert_allclose(h2.finger(FINGER).spec.coupling,
                              1.1 * hand.finger(FINGER).spec.coupling)
-  assert h2.__dict__["_map_programs"] is hand.__dict__["_map_programs"]
+  # the redesigned hand shares the hand's compiled programs (they are keyed by its chains)
+  assert compiled_kinematics(h2, (FINGER,)) is compiled_kinematics(hand, (FINGER,))
   assert "redesigned" in h2.spec_text
   same = O.design_hand(hand, FINGER, d0._replace(lengths=None))
   assert same.mjx_model is hand.mjx_model  # lengths unchanged: the model is shared as it is

@@ -203,7 +203,7 @@ def test_facets_nd_equal_pycapacity_torque_polytope(x64):
 
 
 def test_box_zonotope_centre_and_generators_thumb():
-  """NOTES.md: C5 (f_min + f_max)/2 = (100.5, 0, -100.5, 0, 0) times the moment arm: not centred."""
+  """docs/conventions.md: C5 (f_min + f_max)/2 = (100.5, 0, -100.5, 0, 0) times the moment arm: not centred."""
   z = zt.box_zonotope(jnp.asarray(0.01 * C5), 0.5, 100.0)
   np.testing.assert_allclose(z.center, [1.005, 0, -1.005, 0, 0], atol=1e-6)
   np.testing.assert_allclose(z.generators, 0.01 * C5 * 49.75, rtol=1e-6)

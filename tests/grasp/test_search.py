@@ -7,50 +7,16 @@ from ftm_jax.grasp import optimize_grasp, sphere_problem
 from ftm_jax.grasp import problem as gp
 from ftm_jax.grasp.search import assignment_batch
 
-from grasp_setup import SEARCH
-
-
-def _check_answer(result, maps, problem):
-  """Every returned pose satisfies eq. 33 and puts each contact in a reachable voxel; the reported
-  objective is the product of the maps' FtM there (recomputed here in float64)."""
-  assert result.feasible and result.pose is not None
-  pose = result.pose
-  assert np.isclose(np.linalg.norm(pose.quaternion), 1.0)
-  x_o = pose.centre(problem)
-  pts = pose.transform(problem.contacts)
-  assert sorted(result.assignment) == sorted(problem.fingers)
-  assert len(set(result.assignment.values())) == problem.num_fingers  # injective
-  prod = 1.0
-  for name, k in result.assignment.items():
-    m = maps[name]
-    x_c = pts[k]
-    np.testing.assert_allclose(result.contacts[name], x_c, atol=1e-6)
-    d0 = np.asarray(m.directions[0], np.float64)
-    assert d0 @ (x_o - x_c) > 0, f"eq. 33 violated for {name}"
-    idx, inside = m.voxel_of(x_c)
-    assert inside and m.reachable[tuple(idx)]
-    prod *= float(m.query(x_c))
-  assert result.objective > 0
-  np.testing.assert_allclose(result.objective, prod, rtol=1e-4)
+from grasp_setup import SEARCH, check_answer
 
 
 def test_gradient_answer_satisfies_eq33_and_is_consistent(grasp, small_maps, sphere):
-  _check_answer(grasp, small_maps, sphere)
+  check_answer(grasp, small_maps, sphere)
   assert grasp.method == "adam" and grasp.info["num_assignments"] == 6
   assert len(grasp.trace) == len(grasp.best_so_far) == grasp.info["total_steps"] + 1
   assert np.all(np.diff(grasp.best_so_far) >= 0)
   assert grasp.best_so_far[-1] >= grasp.objective * (1 - 1e-5)
   assert np.max(grasp.trace) <= grasp.best_so_far[-1] * (1 + 1e-6)
-
-
-def test_pso_answer_satisfies_eq33(pso, small_maps, sphere):
-  _check_answer(pso, small_maps, sphere)
-  assert pso.method == "pso" and pso.info["swarms"] == 6
-
-
-def test_gradient_search_reaches_pso_best(grasp, pso):
-  """Fixed budgets (the defaults): the gradient search's best is at least the swarm's."""
-  assert grasp.objective >= pso.objective, (grasp.objective, pso.objective)
 
 
 def test_deterministic_for_a_key(small_maps, sphere, grasp):

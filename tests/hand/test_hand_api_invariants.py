@@ -91,10 +91,17 @@ def test_eager_calls_check_q_shapes(shadow_hand):
 
 def test_mjx_model_first_built_inside_a_trace_is_concrete():
   """The MJX model is built on first use; a first use inside jit must not cache that trace's
-  tracers on the hand (a later use outside would then fail with a leaked-tracer error)."""
+  tracers (a later use outside would then fail with a leaked-tracer error)."""
+  import copy
+  import dataclasses
+
+  from ftm_jax import cache
   from ftm_jax.hand.model import load_hand
-  hand = load_hand("shadow")  # a fresh Hand: its model is not built yet
-  assert "mjx_model" not in hand.__dict__
+  base = load_hand("shadow")
+  mj = copy.deepcopy(base.mj_model)
+  mj.body_pos[1, 0] += 1e-9  # a model no earlier test has put on the device
+  hand = dataclasses.replace(base, mj_model=mj, fingerprint="")
+  assert ("hand.mjx_model", hand.fingerprint, "float32") not in cache.PROGRAMS
   inside = jax.jit(lambda: hand.mjx_model.body_pos.sum())()
   outside = np.asarray(hand.mjx_model.body_pos)  # raises on a leaked tracer
   np.testing.assert_allclose(float(inside), outside.sum(), rtol=1e-6)

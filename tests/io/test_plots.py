@@ -47,11 +47,11 @@ def test_default_slice_follows_the_voxels():
 
 
 def _fake_map(reach):
-  from ftm_jax.maps import FtmMap
+  from ftm_jax.maps import FtmMap, Grid
   rng = np.random.default_rng(0)
   z = lambda *s: np.where(reach.reshape(reach.shape + (1,) * len(s)),
                           rng.random(reach.shape + s), 0).astype(np.float32)
-  return FtmMap(finger="toy", joint_names=("a", "b"), origin=np.zeros(3), voxel_size=0.002,
+  return FtmMap(finger="toy", joint_names=("a", "b"), grid=Grid(np.zeros(3), 0.002, reach.shape),
                 reachable=reach, q=z(2), fi=z(), dmi=z(), jli=z(), ftm=z(), radius=z(),
                 peak_forces=z(3), counts=reach.astype(np.int32), r_max=1.0,
                 directions=np.eye(3), weights=np.ones(3))

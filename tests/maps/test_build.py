@@ -16,7 +16,7 @@ import pytest
 from ftm_jax.errors import FtmError
 from ftm_jax.maps import FtmMap, Grid, build_map
 from ftm_jax.maps import sampling
-from ftm_jax.maps.build import init_state, update_state
+from ftm_jax.maps.selection import init_state, update_state
 from ftm_jax.maps.ftm_map import ARRAYS
 from ftm_jax.metrics.composite import Assessment
 
@@ -151,7 +151,7 @@ def test_ftm_is_the_product(small_maps, index_map, ik_map):
 def test_paper_index_figures(index_map):
   """The index finger's FI floor and FtM range land near the paper's (FI 38.17-89.32 N, FtM 0-62.67
   N; 2 mm voxels and many more candidates there). The FI maximum is far above 89 N here: the edge
-  voxels hold only near-singular poses (NOTES.md)."""
+  voxels hold only near-singular poses (docs/conventions.md)."""
   s = index_map.summary()
   assert 36.0 < s["fi"][0] < 42.0, f"lowest FI {s['fi'][0]:.2f} N, paper 38.17 N"
   assert s["fi"][1] > 89.32, "near-singular edge poses give FI above the paper's maximum"
@@ -346,7 +346,7 @@ def test_update_state_keeps_the_best_and_is_monotone():
     return flat, valid, q, a
 
   fold = jax.jit(update_state)
-  st = init_state(grid, 2, 3, jnp.float32)
+  st = init_state(grid.size, 2, 3, jnp.float32)
   chunks = [chunk(16) for _ in range(4)]
   prev = np.asarray(st.score)
   for c in chunks:

@@ -210,7 +210,7 @@ def test_unknown_finger():
 
 
 def test_thumb_torque_centre_is_not_zero_but_origin_is_inside():
-  """NOTES.md: C5 (f_min + f_max)/2 = (100.5, 0, -100.5, 0, 0) times the moment arm, and
+  """docs/conventions.md: C5 (f_min + f_max)/2 = (100.5, 0, -100.5, 0, 0) times the moment arm, and
   f = (0.5, 1, 0.5, 0.5, 0.5, 0.5, 1, 0.5, 0.5, 0.5) N balances it (zero torque)."""
   s = presets.paper_finger_spec("thumb", *LIMITS[5])
   centre = s.coupling @ ((s.f_min + s.f_max) / 2)
@@ -236,7 +236,7 @@ def test_rotated_directions_for_thumb_and_little(finger):
   assert np.all(d @ s.fmv >= -1e-12)
   # A rotation of eq. 27's D: all angles between directions are preserved ...
   np.testing.assert_allclose(d @ d.T, PAPER_DIRECTIONS @ PAPER_DIRECTIONS.T, atol=1e-14)
-  # ... and it is the smallest rotation taking [0, 0, -1] to the FMV: about the X axis (NOTES.md),
+  # ... and it is the smallest rotation taking [0, 0, -1] to the FMV: about the X axis (docs/conventions.md),
   # by 45 degrees (little) or 135 degrees (thumb).
   r = rotation_between([0, 0, -1], s.fmv)
   np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-14)

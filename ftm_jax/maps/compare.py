@@ -1,12 +1,8 @@
-"""Refinement in design studies: the nullspace refinement of maps, and comparisons of maps.
-
-The refinement itself lives in :mod:`ftm_jax.maps.refine` (``build_map(..., refine=k)`` applies it);
-it is re-exported here. This module adds the comparisons of a design study: the gain of refinement
-over the random candidates alone (:func:`refinement_gain`), and maps built with different candidate
-sets compared on one DMI scale (:func:`renormalised_ftm`, :func:`common_voxel_means`).
+"""Maps compared: refinement against the random candidates alone, and maps of one finger built with
+different candidate sets or designs on one DMI scale.
 
 References:
-  Li et al. 2024, Sec. III-E (voxelized FtM with nullspace IK solutions per voxel), eq. 20.
+  Li et al. 2024, Sec. III-E, eq. 20.
 """
 
 from __future__ import annotations
@@ -15,15 +11,8 @@ import numpy as np
 
 from ftm_jax.errors import FtmError
 from ftm_jax.maps.ftm_map import FtmMap
-from ftm_jax.maps.refine import (DERIVATIVES, RefineParams, RefineSettings, gain_statistics,
-                                 nullspace_basis, refine_maps, refine_settings, refine_step)
+from ftm_jax.maps.refine import gain_statistics
 
-__all__ = ["DERIVATIVES", "RefineParams", "RefineSettings", "common_voxel_means", "gain_statistics",
-           "nullspace_basis", "refine_maps", "refine_settings", "refine_step", "refinement_gain",
-           "renormalised_ftm"]
-
-
-# --------------------------------------------------------------------------------- comparisons
 
 def renormalised_ftm(m: FtmMap, r_ref: float) -> np.ndarray:
   """FtM of a map with the DMI normalised by ``r_ref`` instead of the map's ``R_max``

@@ -197,3 +197,26 @@ def test_plot_errors(tmp_path):
   rc, _, stderr = run(["plot", str(tmp_path / "empty"), "--out", str(tmp_path / "f.png")])
   assert_usage_error(rc, stderr, "no .npz")
   assert not (tmp_path / "f.png").exists()
+
+
+def test_cli_map_refine_reaches_build_map(monkeypatch, tmp_path):
+  """``ftm-jax map --refine K`` passes ``refine=K`` to ``build_map`` (stubbed: nothing compiles)."""
+  from ftm_jax import cli
+  from ftm_jax.maps import build as build_mod
+
+  seen = {}
+
+  class Stop(Exception):
+    pass
+
+  def stub(hand, names, **kw):
+    seen.update(kw)
+    raise Stop
+
+  monkeypatch.setattr(build_mod, "build_map", stub)
+  for argv, want in ((["--refine", "16"], 16), ([], 0)):
+    seen.clear()
+    with pytest.raises(Stop):
+      cli.main(["map", "--finger", "index", "--quiet", "--no-plot", "--out",
+                str(tmp_path / str(want))] + argv)
+    assert seen["refine"] == want

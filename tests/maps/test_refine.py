@@ -1,7 +1,7 @@
 """Nullspace refinement of a map: it never lowers a voxel's FtM, and it raises the map's FtM; and
 ``build_map(..., refine=...)`` gives the same maps as ``refine_maps`` of the unrefined build.
 
-Every refinement here uses the same settings (``SETTINGS``) on the design tests' index-finger map, so
+Every refinement here uses the same settings (``SETTINGS``) on the maps tests' index-finger map, so
 the session compiles one refinement program and ``build_map(..., refine=SETTINGS)`` reuses both it and
 the map program of ``index_map`` (no new compile). Per-finger gains at larger sizes, and the
 candidates refinement saves, are measured by ``python -m benchmarks design --cases refine``
@@ -9,15 +9,15 @@ candidates refinement saves, are measured by ``python -m benchmarks design --cas
 """
 
 import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
 
-from design_setup import FINGER
-from ftm_jax.design import refine as R
 from ftm_jax.errors import FtmError
-from ftm_jax.maps import build_map
+from ftm_jax.maps import build_map, compare
+from ftm_jax.maps import refine as R
+
+FINGER = "index"
 
 VOXELS = 256  # refined voxels (evenly spread over the map's reachable ones)
 #: central differences: the refinement program compiles ~3x faster than with forward-mode derivatives
@@ -26,25 +26,13 @@ FIELDS = ("q", "fi", "dmi", "jli", "ftm", "radius", "peak_forces", "reachable", 
 
 
 @pytest.fixture(scope="module")
-def refined(problem, index_map):
-  """``refine_maps`` of the design tests' index map with ``SETTINGS``."""
-  return R.refine_maps(problem[0], index_map, **SETTINGS._asdict())
+def refined(shadow, index_map):
+  """``refine_maps`` of the maps tests' index map with ``SETTINGS``."""
+  return R.refine_maps(shadow, index_map, **SETTINGS._asdict())
 
 
-def test_nullspace_basis_is_orthonormal_and_in_the_nullspace():
-  rng = np.random.default_rng(0)
-  basis = jax.jit(jax.vmap(R.nullspace_basis))
-  for m in (4, 5):
-    jac = rng.standard_normal((8, 3, m))
-    u = np.asarray(basis(jnp.asarray(jac)))[0]
-    jac = jac[0]
-    assert u.shape == (m, m - 3)
-    np.testing.assert_allclose(u.T @ u, np.eye(m - 3), atol=1e-5)
-    np.testing.assert_allclose(jac @ u, 0.0, atol=1e-5)
-
-
-def test_refinement_never_lowers_ftm(problem, index_map, refined):
-  hand = problem[0]
+def test_refinement_never_lowers_ftm(shadow, index_map, refined):
+  hand = shadow
   meta = refined.metadata["refine"]
   assert refined.r_max == index_map.r_max
   assert np.all(refined.ftm >= index_map.ftm)  # never lower, voxel by voxel
@@ -69,19 +57,22 @@ def test_refinement_never_lowers_ftm(problem, index_map, refined):
     tip = np.asarray(hand.frame_rotation).T @ (tip - np.asarray(hand.frame_origin))
     vox, inside = refined.voxel_of(tip)
     assert inside and tuple(vox) == (i, j, k)
-  gain = R.refinement_gain(index_map, refined)
-  assert gain["min_difference"] >= 0
-  assert gain["gain_of_mean"] > 0.01
+  gain = compare.refinement_gain(index_map, refined)
+  assert gain["min_difference"] >= 0 and gain["gain_of_mean"] > 0
+  # over the voxels it was asked to refine, the mean FtM rises markedly
+  tried = R.select_voxels(index_map, VOXELS)
+  before, after = index_map.ftm.reshape(-1)[tried], refined.ftm.reshape(-1)[tried]
+  assert after.mean() > 1.05 * before.mean()
   assert meta["gain"]["improved"] == meta["accepted"]
   assert meta["gain"]["gain_of_mean"] == pytest.approx(gain["gain_of_mean"])
   print(f"refinement gain ({FINGER}, {VOXELS} of {gain['voxels']} voxels refined):", gain)
 
 
-def test_build_map_refine_equals_refine_maps(problem, index_map, refined):
+def test_build_map_refine_equals_refine_maps(shadow, index_map, refined, small_settings):
   """``build_map(..., refine=...)`` == ``refine_maps(hand, build_map(...), ...)``, field by field, and
   it never lowers a voxel's FtM; ``refine=0``/None build the unrefined map."""
-  hand, grid, s = problem
-  kw = dict(voxel_size=grid.voxel_size, grids={FINGER: grid}, **s)
+  hand = shadow
+  kw = dict(key=jax.random.key(0), **small_settings)
   built = build_map(hand, FINGER, refine=SETTINGS, **kw)
   for field in FIELDS:
     np.testing.assert_array_equal(getattr(built, field), getattr(refined, field), err_msg=field)
@@ -111,26 +102,3 @@ def test_refine_settings():
   for bad in (-1, True, 2.5, "yes", {"iters": 3}):
     with pytest.raises(FtmError):
       R.refine_settings(bad)
-
-
-def test_cli_map_refine_reaches_build_map(monkeypatch, tmp_path):
-  """``ftm-jax map --refine K`` passes ``refine=K`` to ``build_map`` (stubbed: nothing compiles)."""
-  from ftm_jax import cli
-  from ftm_jax.maps import build as build_mod
-
-  seen = {}
-
-  class Stop(Exception):
-    pass
-
-  def stub(hand, names, **kw):
-    seen.update(kw)
-    raise Stop
-
-  monkeypatch.setattr(build_mod, "build_map", stub)
-  for argv, want in ((["--refine", "16"], 16), ([], 0)):
-    seen.clear()
-    with pytest.raises(Stop):
-      cli.main(["map", "--finger", "index", "--quiet", "--no-plot", "--out",
-                str(tmp_path / str(want))] + argv)
-    assert seen["refine"] == want

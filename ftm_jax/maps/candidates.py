@@ -1,0 +1,220 @@
+"""The candidate loop: configurations -> kinematics -> metrics -> per-voxel best, in chunks.
+
+One program serves every map builder and the design scores: candidates come from
+:class:`SampleCandidates` (quasi-random configurations within the joint limits, binned by fingertip
+voxel) or :class:`IkCandidates` (random seeds per target voxel centre, solved by fixed-iteration
+damped least squares; seeds that do not end in their voxel are discarded). All requested fingers are
+evaluated together: one MJX pass over a whole-hand configuration gives a candidate of every finger.
+Candidates are processed in chunks inside a ``lax.scan`` (optionally sharded over devices), so peak
+memory is set by the chunk size, not by the number of candidates.
+
+Static (the program's shape): the hand's chains and frame, the grid shapes, the candidate source and
+its chunking, the force model, gravity. Traced (arguments): the MJX model, the finger specs, the key,
+the grid origins and voxel sizes, the IK targets. So maps of other designs, keys and grid origins
+reuse one compiled program.
+
+References:
+  Li et al. 2024, Sec. III-E (voxelized assessment with random nullspace IK solutions per voxel).
+  Roberts, "The unreasonable effectiveness of quasirandom sequences", 2018 (the R_d sequence).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ftm_jax.hand.chain import FingerChain, HandFrame
+from ftm_jax.hand.ik import dls_step
+from ftm_jax.hand.kinematics import chain_kinematics
+from ftm_jax.maps import sampling, selection
+from ftm_jax.maps.grid import voxel_index
+from ftm_jax.metrics import composite
+
+
+class SampleCandidates(NamedTuple):
+  """Quasi-random configurations within the joint limits.
+
+  Attributes:
+    count: candidates per finger.
+    chunk: candidates per chunk.
+  """
+  count: int
+  chunk: int
+
+  @property
+  def n_chunks(self) -> int:
+    return max(1, math.ceil(self.count / self.chunk))
+
+  @property
+  def evaluated(self) -> int:
+    return self.n_chunks * self.chunk
+
+
+class IkCandidates(NamedTuple):
+  """``seeds`` IK seeds per target voxel centre, ``iterations`` DLS steps each.
+
+  Attributes:
+    seeds: seeds per target.
+    iterations: DLS iterations.
+    chunk: items (target, seed) per chunk.
+    targets: static number of targets per finger (the targets themselves are an argument, padded
+      to this count).
+  """
+  seeds: int
+  iterations: int
+  chunk: int
+  targets: int
+
+  @property
+  def n_chunks(self) -> int:
+    return max(1, math.ceil(self.targets * self.seeds / self.chunk))
+
+  @property
+  def evaluated(self) -> int:
+    return self.targets * self.seeds
+
+
+class GridArgs(NamedTuple):
+  """The traced part of a finger's grid: its origin (3,) and voxel edge ()."""
+  origin: jnp.ndarray
+  voxel_size: jnp.ndarray
+
+
+def evaluate(mx, frame: HandFrame, chains: tuple[FingerChain, ...], specs, qs, *, model: str,
+             gravity: bool):
+  """Tips and assessments of a batch of whole-hand candidates (one configuration per finger each).
+
+  Kinematics are vmapped over the batch; the metrics run in the trailing-batch layout
+  (:func:`ftm_jax.metrics.assess_batch`).
+
+  Args:
+    mx: MJX model.
+    frame: the hand's static frame.
+    chains: the fingers' chains.
+    specs: tuple of FingerSpec (traced: design gradients flow through them).
+    qs: tuple of (B, m_f) configurations.
+    model: fingertip force model.
+    gravity: include the gravity torque bias.
+
+  Returns:
+    tuple of ``(tips (B, 3), Assessment with leading batch)`` per finger.
+  """
+  kins = jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=True,
+                                              gravity=gravity))(*qs)
+  return tuple((k.tip, composite.assess_batch(spec, k.jac, k.mass, q,
+                                              bias=k.gravity if gravity else None, model=model))
+               for spec, q, k in zip(specs, qs, kins))
+
+
+def split(u, dims):
+  """Split the last axis of u into consecutive parts of sizes ``dims``."""
+  parts, start = [], 0
+  for m in dims:
+    parts.append(u[..., start:start + m])
+    start += m
+  return parts
+
+
+def sample_configurations(key, start, count: int, specs, dtype):
+  """Candidate configurations ``start .. start+count-1`` of every finger: the shifted R_d sequence
+  over the fingers' joints together, scaled into each finger's joint limits.
+
+  Returns:
+    One (count, m_f) array per finger.
+  """
+  dims = tuple(int(np.shape(s.q_min)[0]) for s in specs)
+  u = sampling.rd_points(key, start, count, sum(dims), dtype)
+  return [jax.vmap(sampling.configurations, in_axes=(0, None, None))(p, s.q_min, s.q_max)
+          for p, s in zip(split(u, dims), specs)]
+
+
+def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, source, *,
+                   model: str, gravity: bool, progress: Callable | None = None, devices=None,
+                   remat: bool = False):
+  """The candidate loop as a function ``run(mx, specs, key, grids, targets) -> tuple[VoxelState]``.
+
+  Args:
+    frame: the hand's static frame.
+    chains: the fingers' chains.
+    shapes: one static grid shape (nx, ny, nz) per finger.
+    source: :class:`SampleCandidates` or :class:`IkCandidates`.
+    model: fingertip force model.
+    gravity: gravity torque bias.
+    progress: optional ``callback(done_chunks, total_chunks)`` called from inside the loop.
+    devices: None or several devices to shard the chunks over.
+    remat: recompute each chunk in the backward pass (for gradients through the loop).
+
+  Returns:
+    ``run(mx, specs, key, grids, targets)``: ``grids`` one :class:`GridArgs` per finger; ``targets``
+    None for sampling, or per finger ``(points (T, 3), real (T,) bool)`` for IK.
+  """
+  n_chunks = source.n_chunks
+  chunk = source.chunk
+  sizes = tuple(int(np.prod(s)) for s in shapes)
+  ik = isinstance(source, IkCandidates)
+
+  def run(mx, specs, key, grids, targets):
+    dtype = mx.body_pos.dtype
+    states = tuple(selection.init_state(v, len(c.qpos_adr), np.shape(s.directions)[0], dtype)
+                   for v, c, s in zip(sizes, chains, specs))
+
+    def make_body(mx, specs, key, grids, targets):
+      def body(states, c):
+        qs = sample_configurations(key, c * chunk, chunk, specs, dtype)
+        item = c * chunk + jnp.arange(chunk)
+        if ik:
+          live = item < source.evaluated
+          ti = jnp.minimum(item // source.seeds, source.targets - 1)
+          goals = [t[ti] for t, _ in targets]
+
+          def step(_, qs):
+            kins = jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=False))(*qs)
+            return [jax.vmap(dls_step, in_axes=(0, 0, 0, None, None))(k.jac, g - k.tip, q,
+                                                                      s.q_min, s.q_max)
+                    for k, g, q, s in zip(kins, goals, qs, specs)]
+          qs = jax.lax.fori_loop(0, source.iterations, step, qs)
+        else:
+          live = item < source.count
+        res = evaluate(mx, frame, chains, specs, qs, model=model, gravity=gravity)
+        new = []
+        for f, (st, shape, g, q, (tip, a)) in enumerate(zip(states, shapes, grids, qs, res)):
+          flat, inside = voxel_index(tip, g.origin, g.voxel_size, shape)
+          if ik:
+            goal_flat, _ = voxel_index(goals[f], g.origin, g.voxel_size, shape)
+            asked = live & targets[f][1][ti]
+            ok = asked & inside & (flat == goal_flat)  # converged into the target voxel
+            st = selection.account(st, a.radius, ok, asked & ~ok)
+          else:
+            ok = live & inside
+            st = selection.account(st, a.radius, live, live & ~inside)
+          new.append(selection.update_state(st, flat, ok, q, a))
+        if progress is not None:
+          jax.debug.callback(progress, c + 1, n_chunks)
+        return tuple(new), None
+      return body
+
+    return selection.run_chunks(make_body, (mx, specs, key, grids, targets), states, n_chunks,
+                                devices, remat=remat)
+
+  return run
+
+
+def map_program(frame, chains, shapes, source, *, model, gravity, progress=None, devices=None):
+  """The map builder's program: :func:`states_program`, then each finger's DMI normalisation and
+  FtM (:func:`ftm_jax.maps.selection.finish`).
+
+  Returns:
+    ``run(mx, specs, key, grids, targets, r_refs) -> tuple[(VoxelState, reachable, dmi, ftm)]``
+    (flat over each grid); an ``r_refs`` entry > 0 replaces that finger's own R_max.
+  """
+  states = states_program(frame, chains, shapes, source, model=model, gravity=gravity,
+                          progress=progress, devices=devices)
+
+  def run(mx, specs, key, grids, targets, r_refs):
+    out = states(mx, specs, key, grids, targets)
+    return tuple((st, *selection.finish(st, r)) for st, r in zip(out, r_refs))
+  return run

@@ -1,0 +1,172 @@
+"""Per-voxel selection: each voxel keeps its best candidate configuration (paper Sec. III-E).
+
+FtM = JLI * (R / R_max) * FI with R_max the largest R over all of the finger's candidates (eq. 20);
+since R_max is common to the finger, ranking by ``JLI * R * FI`` (:meth:`Assessment.score`) selects
+the same candidate before R_max is known. Ties go to the earliest candidate, across chunks and
+across devices, so a map does not depend on how its candidates are split.
+
+References:
+  Li et al. 2024, Sec. III-E, eq. 20.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ftm_jax.metrics import composite, dynamic
+
+
+class VoxelState(NamedTuple):
+  """Running per-voxel best candidate of one finger (flat over the grid).
+
+  Attributes:
+    score: (V,) ``JLI * R * FI`` of the best candidate, -1 where none yet.
+    q: (V, m) its configuration.
+    fi: (V,) its Force Index.
+    radius: (V,) its ``R(P_acc)``.
+    jli: (V,) its JLI.
+    peak_forces: (V, r) its peak forces.
+    counts: (V,) int32 candidates whose tip fell in the voxel.
+    r_max: () largest R over all candidates.
+    outside: () int32 candidates whose tip fell outside the grid.
+  """
+  score: jnp.ndarray
+  q: jnp.ndarray
+  fi: jnp.ndarray
+  radius: jnp.ndarray
+  jli: jnp.ndarray
+  peak_forces: jnp.ndarray
+  counts: jnp.ndarray
+  r_max: jnp.ndarray
+  outside: jnp.ndarray
+
+
+def init_state(size: int, m: int, r: int, dtype) -> VoxelState:
+  """The empty state of a grid of ``size`` voxels, m joints, r directions."""
+  z = lambda *s: jnp.zeros((size, *s), dtype)
+  return VoxelState(jnp.full((size,), -1.0, dtype), z(m), z(), z(), z(), z(r),
+                    jnp.zeros((size,), jnp.int32), jnp.zeros((), dtype), jnp.zeros((), jnp.int32))
+
+
+def update_state(state: VoxelState, flat, valid, q, a: composite.Assessment) -> VoxelState:
+  """Fold a chunk of B candidates into the per-voxel best (ties: the earliest candidate).
+
+  The winners are scattered into the carried state (O(B) per field); the only per-chunk O(V) work is
+  one integer buffer for the tie-break.
+
+  Args:
+    state: the running state.
+    flat: (B,) flat voxel index of each candidate's tip.
+    valid: (B,) candidates to fold in (tip on the grid, and any other condition of the caller).
+    q: (B, m) configurations.
+    a: their :class:`~ftm_jax.metrics.composite.Assessment` (leading batch B).
+
+  Returns:
+    The new state (``r_max`` and ``outside`` unchanged: see :func:`account`).
+  """
+  v = state.score.shape[0]
+  b = flat.shape[0]
+  score = jnp.where(valid, a.score(), -1.0)
+  seg = jnp.where(valid, flat, v)  # invalid candidates index past the end: dropped by the scatters
+  at = jnp.minimum(seg, v - 1)
+  new_score = state.score.at[seg].max(score, mode="drop")
+  # candidates that beat the voxel's previous best and equal its new best ...
+  top = valid & (score > state.score[at]) & (score == new_score[at])
+  # ... of which the earliest wins, as across chunks (strict improvement), so the result does not
+  # depend on how candidates are split into chunks or over devices
+  order = jnp.arange(b)
+  win = jnp.full((v,), b, order.dtype).at[seg].min(jnp.where(top, order, b), mode="drop")
+  winner = top & (win[at] == order)
+  put = jnp.where(winner, seg, v)  # at most one winner per voxel
+
+  def take(old, new):
+    return old.at[put].set(new.astype(old.dtype), mode="drop")
+
+  return VoxelState(
+      score=new_score, q=take(state.q, q), fi=take(state.fi, a.fi),
+      radius=take(state.radius, a.radius), jli=take(state.jli, a.jli),
+      peak_forces=take(state.peak_forces, a.peak_forces),
+      counts=state.counts.at[seg].add(valid.astype(state.counts.dtype), mode="drop"),
+      r_max=state.r_max, outside=state.outside)
+
+
+def account(state: VoxelState, radius, counted, missed) -> VoxelState:
+  """``R_max`` over the ``counted`` candidates' radii, and the count of ``missed`` ones (tips off the
+  grid, or IK that did not end in its voxel)."""
+  return state._replace(
+      r_max=jnp.maximum(state.r_max, jnp.max(jnp.where(counted, radius, 0.0))),
+      outside=state.outside + jnp.sum(missed, dtype=jnp.int32))
+
+
+def combine_states(st: VoxelState, axis: str) -> VoxelState:
+  """Merge per-device states inside ``shard_map``: per voxel the best score wins, ties to the lowest
+  device index (which holds the earliest candidates); counts and ``outside`` add, R_max is the max.
+  The winner's fields are copied exactly (a sum with zeros), so N devices give the 1-device map."""
+  best = jax.lax.pmax(st.score, axis)
+  me = jax.lax.axis_index(axis)
+  owner = jax.lax.pmin(jnp.where(st.score == best, me, jnp.iinfo(jnp.int32).max), axis)
+  mine = me == owner
+
+  def pick(x):
+    mask = mine.reshape(mine.shape + (1,) * (x.ndim - 1))
+    return jax.lax.psum(jnp.where(mask, x, jnp.zeros_like(x)), axis)
+
+  return VoxelState(score=best, q=pick(st.q), fi=pick(st.fi), radius=pick(st.radius),
+                    jli=pick(st.jli), peak_forces=pick(st.peak_forces),
+                    counts=jax.lax.psum(st.counts, axis), r_max=jax.lax.pmax(st.r_max, axis),
+                    outside=jax.lax.psum(st.outside, axis))
+
+
+def run_chunks(make_body, env, states, n_chunks: int, devices=None, *, remat: bool = False):
+  """``lax.scan`` of ``make_body(*env)`` over chunk indices 0..n_chunks-1, on one device or split
+  into contiguous blocks over ``devices`` with ``shard_map`` and merged by :func:`combine_states`.
+
+  Args:
+    make_body: ``make_body(*env) -> body(states, chunk_index) -> (states, None)``.
+    env: tuple of arrays/pytrees the body needs (replicated on every device).
+    states: initial per-finger states (a tuple of :class:`VoxelState`).
+    n_chunks: number of chunks.
+    devices: None or a list of devices; more than one shards the chunks over a 1-D mesh.
+    remat: recompute each chunk in the backward pass (``jax.checkpoint``): the gradient's memory is
+      then that of one chunk, not of every candidate.
+
+  Returns:
+    The final states (replicated).
+  """
+  def scan(env, states, ids):
+    body = make_body(*env)
+    out, _ = jax.lax.scan(jax.checkpoint(body) if remat else body, states, ids)
+    return out
+
+  if not devices or len(devices) == 1:
+    return scan(env, states, jnp.arange(n_chunks))
+  from jax.sharding import Mesh, PartitionSpec as P
+  nd = len(devices)
+  per = math.ceil(n_chunks / nd)
+  ids = jnp.arange(nd * per).reshape(nd, per)  # device d: chunks d*per .. (d+1)*per-1
+  mesh = Mesh(np.asarray(devices), ("d",))
+
+  def local(env, states, ids):
+    return tuple(combine_states(st, "d") for st in scan(env, states, ids[0]))
+
+  fn = jax.shard_map(local, mesh=mesh, in_specs=(P(), P(), P("d")), out_specs=P(),
+                     check_vma=False)
+  return fn(env, states, ids)
+
+
+def finish(state: VoxelState, r_ref):
+  """Normalise the DMI by R_max (or by ``r_ref`` where it is > 0) and form FtM (eq. 24); unreachable
+  voxels get 0.
+
+  Returns:
+    ``(reachable (V,), dmi (V,), ftm (V,))``.
+  """
+  reach = state.counts > 0
+  r_max = jnp.where(r_ref > 0, r_ref, state.r_max)
+  dmi = jnp.where(reach, dynamic.dynamic_manipulability_index(state.radius, r_max), 0.0)
+  return reach, dmi, composite.fingertip_manipulability(state.fi, dmi, state.jli)
