@@ -162,7 +162,7 @@ def _stages_case(case: dict) -> dict:
 
   @jax.jit
   def gen(specs, key):
-    return tuple(cand.sample_configurations(key, chunk, chunk, specs, dtype))
+    return tuple(cand.sample_configurations(key, chunk, chunk, chains, specs, dtype))
 
   @jax.jit
   def kin(mx, qs):

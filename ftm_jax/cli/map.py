@@ -78,6 +78,9 @@ def run(args) -> int:
   meta = next(iter(maps.values())).metadata
   print()
   print(summary_table(rows))
+  for r in rows:
+    for text in r["warnings"]:
+      print(f"warning: {r['finger']}: {text}")
   print(f"\ncompile {meta['compile_seconds']:.1f} s, run {meta['run_seconds']:.2f} s "
         f"(all fingers in one compiled call), wall {wall:.1f} s")
   summary = {"hand": hand.name, "spec": str(hand.source), "voxel_size_m": args.voxel_size,

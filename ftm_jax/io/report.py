@@ -7,12 +7,19 @@ import time
 
 
 def summary_table(rows: list[dict]) -> str:
-  """Format :meth:`FtmMap.summary` rows as an aligned text table."""
-  head = ["finger", "voxels", "candidates", "FI (N)", "DMI", "JLI", "FtM (N)", "time (s)"]
+  """Format :meth:`FtmMap.summary` rows as an aligned text table: per finger the reachable voxels,
+  the candidates, their median per reachable voxel, the share of a fresh sample's voxels the map
+  misses (:mod:`ftm_jax.maps.coverage`), the metrics' ranges and the time."""
+  head = ["finger", "voxels", "candidates", "per voxel", "missed", "FI (N)", "DMI", "JLI",
+          "FtM (N)", "time (s)"]
   lines = []
   for r in rows:
     rng = lambda k, f: f"{r[k][0]:{f}} - {r[k][1]:{f}}"
-    lines.append([r["finger"], str(r["voxels"]), str(r["candidates"]), rng("fi", ".2f"),
+    per = r.get("candidates_per_voxel")
+    missed = r.get("missed_voxels")
+    lines.append([r["finger"], str(r["voxels"]), str(r["candidates"]),
+                  "-" if per is None else f"{per:g}",
+                  "-" if missed is None else f"{100 * missed:.1f} %", rng("fi", ".2f"),
                   rng("dmi", ".3f"), rng("jli", ".3f"), rng("ftm", ".2f"), f"{r['seconds']:.2f}"])
   widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(head)]
   fmt = lambda cells: "  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in

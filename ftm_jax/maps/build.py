@@ -11,6 +11,7 @@ References:
 from __future__ import annotations
 
 import time
+import warnings
 from typing import Callable, Sequence
 
 import jax
@@ -22,11 +23,16 @@ from ftm_jax.errors import FtmError
 from ftm_jax.hand.kinematics import chain_kinematics
 from ftm_jax.hand.model import Hand
 from ftm_jax.maps import candidates as cand
+from ftm_jax.maps import coverage
 from ftm_jax.maps import refine as refine_mod
 from ftm_jax.maps.ftm_map import FtmMap
 from ftm_jax.maps.grid import Grid, dilate, make_grid
 
 METHODS = ("sample", "ik")
+
+
+class CoverageWarning(UserWarning):
+  """A map's candidates cover its workspace thinly (:mod:`ftm_jax.maps.coverage`)."""
 
 
 def default_chunk_size(backend: str | None = None) -> int:
@@ -48,34 +54,50 @@ def resolve_fingers(hand: Hand, finger) -> tuple[str, ...]:
   return names
 
 
-def _bounds_program(frame, chains, samples: int):
+def _tips_program(frame, chains, samples: int):
   def tips(mx, specs, key):
-    qs = cand.sample_configurations(key, 0, samples, specs, mx.body_pos.dtype)
+    qs = cand.sample_configurations(key, 0, samples, chains, specs, mx.body_pos.dtype)
     kins = jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=False))(*qs)
-    return tuple((jnp.min(k.tip, axis=0), jnp.max(k.tip, axis=0)) for k in kins)
+    return tuple(k.tip for k in kins)
   return jax.jit(tips)
 
 
-def workspace_bounds(hand: Hand, names: Sequence[str], *, samples: int = 1 << 15, key=None):
-  """Bounding boxes (lo, hi) of each finger's fingertip over quasi-random configurations.
+#: Key of the fixed quasi-random sample that sizes the grids and checks the coverage of maps.
+PREPASS_KEY = 12345
+
+
+def fingertip_sample(hand: Hand, names: Sequence[str], *, samples: int = 1 << 15,
+                     key=None) -> dict:
+  """Fingertips of quasi-random configurations of each finger (its own stream, as the maps').
 
   Args:
     hand: the hand.
     names: finger names.
     samples: configurations per finger.
-    key: PRNG key of the sequence's shift (default: a fixed key, ``jax.random.key(12345)``).
+    key: PRNG key of the sequence's shift (default: the fixed ``jax.random.key(PREPASS_KEY)``).
+
+  Returns:
+    finger name -> (samples, 3) fingertips in the hand frame (m), NumPy.
+  """
+  names = tuple(names)
+  key = jax.random.key(PREPASS_KEY) if key is None else key
+  frame, chains = hand.frame, hand.chains(names)
+  fn = cache.program(("maps.fingertip_sample", frame, chains, int(samples)),
+                     lambda: _tips_program(frame, chains, int(samples)))
+  specs = tuple(hand.finger(n).spec for n in names)
+  out = jax.device_get(fn(hand.mjx_model, specs, key))  # one transfer for every finger
+  return {n: np.asarray(t) for n, t in zip(names, out)}
+
+
+def workspace_bounds(hand: Hand, names: Sequence[str], *, samples: int = 1 << 15, key=None):
+  """Bounding boxes (lo, hi) of each finger's fingertip over quasi-random configurations
+  (:func:`fingertip_sample`).
 
   Returns:
     finger name -> ``(lo (3,), hi (3,))`` in the hand frame (m).
   """
-  names = tuple(names)
-  key = jax.random.key(12345) if key is None else key
-  frame, chains = hand.frame, hand.chains(names)
-  fn = cache.program(("maps.workspace_bounds", frame, chains, int(samples)),
-                     lambda: _bounds_program(frame, chains, int(samples)))
-  specs = tuple(hand.finger(n).spec for n in names)
-  out = jax.device_get(fn(hand.mjx_model, specs, key))  # one transfer for every finger
-  return {n: (np.asarray(lo), np.asarray(hi)) for n, (lo, hi) in zip(names, out)}
+  tips = fingertip_sample(hand, names, samples=samples, key=key)
+  return {n: (t.min(axis=0), t.max(axis=0)) for n, t in tips.items()}
 
 
 def _grid_args(grids, dtype):
@@ -96,20 +118,21 @@ def _targets(pre: dict, names, grids):
   return padded, t_max
 
 
-def _to_map(hand, name, grid, r_ref, st, reach, dmi, ftm, meta) -> FtmMap:
+def _to_map(hand, name, grid, r_ref, st, reach, dmi, ftm, meta, fresh_tips) -> FtmMap:
   shape = grid.shape
   f = hand.finger(name)
   r = lambda x: np.asarray(x).reshape(shape + np.shape(x)[1:])
   reach_np = r(reach)
+  counts = r(st.counts).astype(np.int32)
   mask = lambda x: np.where(reach_np.reshape(shape + (1,) * (np.ndim(x) - 3)), x, 0)
   return FtmMap(
       finger=name, joint_names=f.joint_names, grid=grid, reachable=reach_np, q=mask(r(st.q)),
       fi=mask(r(st.fi)), dmi=mask(r(dmi)), jli=mask(r(st.jli)), ftm=mask(r(ftm)),
       radius=mask(r(st.radius)), peak_forces=mask(r(st.peak_forces)),
-      counts=r(st.counts).astype(np.int32),
-      r_max=float(r_ref) if r_ref > 0 else float(st.r_max),
+      counts=counts, r_max=float(r_ref) if r_ref > 0 else float(st.r_max),
       directions=np.asarray(f.spec.directions), weights=np.asarray(f.spec.weights),
-      metadata={**meta, "outside_grid": int(st.outside), "r_max_own": float(st.r_max)})
+      metadata={**meta, "outside_grid": int(st.outside), "r_max_own": float(st.r_max),
+                "coverage": coverage.coverage(grid, reach_np, counts, fresh_tips)})
 
 
 def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates: int | None = None,
@@ -151,7 +174,10 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
       the gain.
 
   Returns:
-    An :class:`FtmMap` for a single name, else a dict of them.
+    An :class:`FtmMap` for a single name, else a dict of them. Each map's
+    ``metadata["coverage"]`` measures how well its candidates cover the workspace
+    (:mod:`ftm_jax.maps.coverage`); where they do so thinly, ``FtmMap.warnings`` says so and a
+    :class:`CoverageWarning` is issued.
   """
   if method not in METHODS:
     raise FtmError(f"expected one of {METHODS}, got {method!r}", field="method")
@@ -167,11 +193,12 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
   key = jax.random.key(0) if key is None else key
   k_bounds, k_run = jax.random.split(key)
   t0 = time.perf_counter()
+  # a fixed sample (not the caller's key): it sizes the grids, which then depend only on the hand,
+  # finger, voxel size and prepass (maps made with other keys share them and the compiled program),
+  # and, independent of the map's candidates, it checks their coverage
+  fresh = fingertip_sample(hand, names, samples=prepass)
   if grids is None:
-    # a fixed key (not the caller's): the grid depends only on the hand, fingers, voxel size and
-    # prepass, so maps made with other keys share it (and the compiled program)
-    bounds = workspace_bounds(hand, names, samples=prepass)
-    grids = {n: make_grid(*bounds[n], voxel_size) for n in names}
+    grids = {n: make_grid(t.min(axis=0), t.max(axis=0), voxel_size) for n, t in fresh.items()}
   glist = tuple(grids[n] for n in names)
   specs = tuple(hand.finger(n).spec for n in names)
   if method == "sample":
@@ -213,8 +240,11 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
           "model": model, "gravity": bool(gravity), "voxel_size": float(voxel_size),
           "dtype": str(dtype), "seconds": seconds, "compile_seconds": compile_s,
           "run_seconds": run_s, "key": np.asarray(jax.random.key_data(key)).tolist()}
-  maps = {n: _to_map(hand, n, g, r, *res, meta)
+  maps = {n: _to_map(hand, n, g, r, *res, meta, fresh[n])
           for n, g, r, res in zip(names, glist, r_ref_values, out)}
+  for m in maps.values():
+    for text in m.warnings:
+      warnings.warn(f"ftm_jax map of finger {m.finger!r}: {text}", CoverageWarning, stacklevel=2)
   if settings is not None:
     maps = refine_mod.refine_built(hand, maps, settings)
   if isinstance(finger, str):

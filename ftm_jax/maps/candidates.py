@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ftm_jax.hand.chain import FingerChain, HandFrame
+from ftm_jax.hand.chain import FingerChain, HandFrame, finger_key
 from ftm_jax.hand.ik import dls_step
 from ftm_jax.hand.kinematics import chain_kinematics
 from ftm_jax.maps import sampling, selection
@@ -110,26 +110,31 @@ def evaluate(mx, frame: HandFrame, chains: tuple[FingerChain, ...], specs, qs, *
                for spec, q, k in zip(specs, qs, kins))
 
 
-def split(u, dims):
-  """Split the last axis of u into consecutive parts of sizes ``dims``."""
-  parts, start = [], 0
-  for m in dims:
-    parts.append(u[..., start:start + m])
-    start += m
-  return parts
+def sample_configurations(key, start, count: int, chains, specs, dtype):
+  """Candidate configurations ``start .. start+count-1`` of every finger.
 
+  Each finger has its own stream: the shifted R_d sequence in its own joint dimension, with the
+  shift drawn from ``key`` folded with the finger's name (:func:`ftm_jax.hand.chain.finger_key`),
+  scaled into its joint limits. So a finger's candidates, and hence its map, are the same whichever
+  other fingers are built with it.
 
-def sample_configurations(key, start, count: int, specs, dtype):
-  """Candidate configurations ``start .. start+count-1`` of every finger: the shifted R_d sequence
-  over the fingers' joints together, scaled into each finger's joint limits.
+  Args:
+    key: PRNG key.
+    start: index of the first candidate (may be traced).
+    count: number of candidates (static).
+    chains: the fingers' chains (their names pick the streams).
+    specs: the fingers' specs (joint limits).
+    dtype: float dtype.
 
   Returns:
     One (count, m_f) array per finger.
   """
-  dims = tuple(int(np.shape(s.q_min)[0]) for s in specs)
-  u = sampling.rd_points(key, start, count, sum(dims), dtype)
-  return [jax.vmap(sampling.configurations, in_axes=(0, None, None))(p, s.q_min, s.q_max)
-          for p, s in zip(split(u, dims), specs)]
+  out = []
+  for chain, spec in zip(chains, specs):
+    u = sampling.rd_points(finger_key(key, chain), start, count, chain.num_joints, dtype)
+    out.append(jax.vmap(sampling.configurations, in_axes=(0, None, None))(u, spec.q_min,
+                                                                          spec.q_max))
+  return out
 
 
 def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, source, *,
@@ -164,7 +169,7 @@ def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, so
 
     def make_body(mx, specs, key, grids, targets):
       def body(states, c):
-        qs = sample_configurations(key, c * chunk, chunk, specs, dtype)
+        qs = sample_configurations(key, c * chunk, chunk, chains, specs, dtype)
         item = c * chunk + jnp.arange(chunk)
         if ik:
           live = item < source.evaluated

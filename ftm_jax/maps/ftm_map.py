@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ftm_jax.errors import FtmError
+from ftm_jax.maps import coverage
 from ftm_jax.maps import pose as pose_mod
 from ftm_jax.maps.grid import Grid, trilinear
 
@@ -110,14 +111,23 @@ class FtmMap:
     k = int(np.argmin(np.linalg.norm(centres - np.asarray(point), axis=1)))
     return np.asarray(self.q[self.reachable][k], np.float64)
 
+  @property
+  def warnings(self) -> list[str]:
+    """What the map's coverage statistics warn of (``metadata["coverage"]``,
+    :mod:`ftm_jax.maps.coverage`); empty when its candidates cover the workspace well."""
+    return coverage.warnings((self.metadata or {}).get("coverage"))
+
   def summary(self) -> dict:
-    """Ranges of the metrics over reachable voxels (the CLI's table row)."""
+    """Ranges of the metrics over reachable voxels, and the coverage (the CLI's table row)."""
     r = self.reachable
     rng = lambda a: (float(a[r].min()), float(a[r].max())) if r.any() else (0.0, 0.0)
+    cov = (self.metadata or {}).get("coverage") or {}
     return {"finger": self.finger, "voxels": self.num_reachable,
             "candidates": int(self.metadata.get("candidates", int(self.counts.sum()))),
             "fi": rng(self.fi), "dmi": rng(self.dmi), "jli": rng(self.jli), "ftm": rng(self.ftm),
-            "seconds": float(self.metadata.get("seconds", float("nan")))}
+            "seconds": float(self.metadata.get("seconds", float("nan"))),
+            "candidates_per_voxel": (cov.get("candidates_per_voxel") or {}).get("median"),
+            "missed_voxels": cov.get("missed_voxels"), "warnings": self.warnings}
 
   # --- queries -------------------------------------------------------------------------------
 

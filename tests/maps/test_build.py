@@ -8,6 +8,8 @@ Builds used (each compiles once; see conftest.py): the session ``small_maps`` (w
 
 from __future__ import annotations
 
+import zlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -83,6 +85,20 @@ def test_return_types(shadow, small_maps, index_map, small_settings):
         f"two builds with the same key differ in '{name}': build_map must be deterministic"
   assert again["index"].r_max == index_map.r_max
   assert again["index"].metadata["key"] == index_map.metadata["key"]
+
+
+def test_a_finger_map_does_not_depend_on_the_fingers_built_with_it(small_maps, index_map):
+  """Each finger draws its candidates from its own stream: the index finger built alone and built
+  with the whole hand (same key and settings) selects the same configuration in every voxel, on the
+  same grid; the metrics agree to float32 rounding (the two programs fuse differently)."""
+  both = small_maps["index"]
+  assert both.shape == index_map.shape and np.array_equal(both.origin, index_map.origin)
+  for name in ("reachable", "q", "counts"):
+    np.testing.assert_array_equal(getattr(both, name), getattr(index_map, name), err_msg=name)
+  for name in ("fi", "radius", "peak_forces", "jli", "ftm"):
+    a, b = getattr(both, name), getattr(index_map, name)
+    assert np.abs(a - b).max() <= 1e-5 * np.abs(b).max(), name
+  assert both.r_max == pytest.approx(index_map.r_max, rel=1e-5)
 
 
 def test_bad_arguments_raise_ftm_error(shadow):
@@ -201,15 +217,17 @@ def test_stored_q_reproduces_metrics_thumb(shadow, small_maps, oracle):
 
 
 def test_sample_map_is_the_best_of_every_candidate(shadow, index_map, oracle, small_settings):
-  """Re-derive index_map from scratch: regenerate its 2^15 quasi-random configurations (R_d sequence,
-  key 0 split as build_map does), evaluate each with the oracle (MuJoCo C kinematics, float64, then
+  """Re-derive index_map from scratch: regenerate its 2^15 quasi-random configurations (R_d sequence
+  in the finger's own stream: key 0 split as build_map does, folded with the CRC-32 of the finger's
+  name), evaluate each with the oracle (MuJoCo C kinematics, float64, then
   the metrics in float32), bin the tips, and take the best
   JLI*R*FI per voxel. Counts, R_max (eq. 20: the largest R over all candidates) and the winners must
   match the compiled builder's."""
   spec = shadow.finger("index").spec
   n = small_settings["candidates"]
   _, k_run = jax.random.split(jax.random.key(0))
-  u = sampling.rd_points(k_run, 0, n, spec.num_joints, jnp.float32)
+  k_index = jax.random.fold_in(k_run, zlib.crc32(b"index"))
+  u = sampling.rd_points(k_index, 0, n, spec.num_joints, jnp.float32)
   q = np.asarray(sampling.configurations(u, spec.q_min, spec.q_max))
   res = oracle("index", q, "mujoco")
   vox, inside = index_map.voxel_of(res["tip"])
