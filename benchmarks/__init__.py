@@ -21,8 +21,9 @@ Sub-benchmarks (one module each, see :data:`SUBBENCHMARKS`):
   HiGHS (``benchmarks/bench_lp.py``).
 
 Each writes ``benchmarks/results/<name>-<device>-<dtype>.json``; ``python -m benchmarks.make_table``
-turns those files into a Markdown table. Shared machinery lives in :mod:`benchmarks.common`.
-This package imports no JAX at import time.
+turns those files into a Markdown table. Shared machinery lives in :mod:`benchmarks.common`, every
+baseline the sub-benchmarks compare against (MuJoCo's C API, pycapacity, HiGHS) in
+:mod:`benchmarks.baselines`. This package imports no JAX at import time.
 """
 
 #: name -> module implementing ``add_arguments(parser)``, ``main(args)`` and ``run_case(case)``.

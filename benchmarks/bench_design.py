@@ -54,9 +54,7 @@ ARM_BOUNDS = (0.005, 0.015)
 
 def _jax_setup(case):
   import jax
-  if (case["dtype"] == "f64") != bool(jax.config.jax_enable_x64):
-    raise RuntimeError(f"dtype {case['dtype']} needs JAX_ENABLE_X64="
-                       f"{'1' if case['dtype'] == 'f64' else '0'}")
+  common.require_dtype(case["dtype"])
   from ftm_jax.hand.model import load_hand
   return jax, load_hand("shadow")
 
@@ -292,10 +290,8 @@ def _gradient_case(case):
 
 
 def run_case(case: dict) -> dict:
-  kinds = {"refine": _refine_case, "optimize": _optimize_case, "gradient": _gradient_case}
-  if case["kind"] not in kinds:
-    raise ValueError(f"unknown case kind {case['kind']!r}")
-  return kinds[case["kind"]](case)
+  return common.dispatch(case, {"refine": _refine_case, "optimize": _optimize_case,
+                                "gradient": _gradient_case})
 
 
 # ----------------------------------------------------------------------------------- orchestration
@@ -326,8 +322,7 @@ def _entry(r: dict) -> dict:
     e["time_s"] = {"median": t["run_s"]}
     e["throughput_items_per_s"] = r["items_per_s"]
     e["items_unit"] = "voxels refined (all fingers)"
-  mem = r.get("memory", {})
-  e["peak_memory_bytes"] = mem.get("device_peak_bytes") or mem.get("host_peak_rss_bytes")
+  e["peak_memory_bytes"] = common.peak_memory_bytes(r)
   return e
 
 
@@ -377,12 +372,8 @@ def _earlier_entries(device: str, dtype: str, rerun: set) -> list:
 
 
 def main(args) -> list:
-  p = dict(QUICK if args.quick else FULL)
-  for key, attr in (("candidates", "candidates"), ("voxel_size", "voxel_size"),
-                    ("opt_steps", "opt_steps"), ("factors", "factors"),
-                    ("iterations", "iterations"), ("derivatives", "derivatives")):
-    if getattr(args, attr, None) is not None:
-      p[key] = getattr(args, attr)
+  p = common.plan(args, FULL, QUICK, ("candidates", "voxel_size", "opt_steps", "factors",
+                                      "iterations", "derivatives"))
   p["seed"] = args.seed
   cases = getattr(args, "cases", None) or ["refine", "optimize", "gradient"]
   started, load0 = common.utc_now(), common.load_average()

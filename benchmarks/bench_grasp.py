@@ -138,9 +138,7 @@ def _compare_case(case: dict) -> dict:
 
 
 def run_case(case: dict) -> dict:
-  if case["kind"] == "compare":
-    return _compare_case(case)
-  raise ValueError(f"unknown case kind {case['kind']!r}")
+  return common.dispatch(case, {"compare": _compare_case})
 
 
 # ----------------------------------------------------------------------------------- orchestration
@@ -176,11 +174,8 @@ def _headline(seeds: list) -> dict:
 
 
 def main(args) -> list:
-  p = dict(QUICK if args.quick else FULL)
-  for key in ("voxel_size", "map_candidates", "seeds", "restarts", "repeats"):
-    val = getattr(args, key, None)
-    if val is not None:
-      p[key] = val
+  p = common.plan(args, FULL, QUICK,
+                  ("voxel_size", "map_candidates", "seeds", "restarts", "repeats"))
   started, load0 = common.utc_now(), common.load_average()
   case = dict(kind="compare", label=f"adam vs pso, {p['voxel_size'] * 1000:g} mm maps",
               maps=getattr(args, "maps", None), **p)

@@ -15,7 +15,8 @@ Cases (all in this process, one after the other; compile time reported apart, ``
 * ``highs/box`` and ``highs/shared``: ``scipy.optimize.linprog(method="highs")``, one LP per peak
   force (9) and the radius by the same 72 ray LPs as the LP path (24 directions x 3 rounds: the cost
   of the same method, not an exact-R oracle). HiGHS is timed on ``--highs-sample`` configurations
-  and scaled to the batch (stated in the JSON as ``scaled_from``).
+  and scaled to the batch (stated in the JSON as ``scaled_from``); the LPs are
+  :func:`benchmarks.baselines.highs_ray_lengths`.
 
 Run: ``python -m benchmarks lp --batch 4096`` (float64 by default; JSON to
 ``benchmarks/results/lp-cpu-<dtype>.json``).
@@ -28,7 +29,7 @@ import time
 
 import numpy as np
 
-from benchmarks import common
+from benchmarks import baselines, common
 
 NAME = "lp"
 SHARED = (np.array([[1.0, 0, 0, 0, 1.0, 0, 0, 0]]), np.array([100.0]))
@@ -42,22 +43,11 @@ def make_inputs(rng, batch):
 
 
 def _highs_case(jac, mass, c, lo, hi, dirs, cons, rays):
-  from scipy.optimize import linprog
-  n = c.shape[1]
-  a_ub = None if cons is None else np.concatenate([np.zeros((len(cons[1]), 1)), cons[0]], 1)
-  b_ub = None if cons is None else cons[1]
-  bounds = [(0, None)] + [(lo, hi)] * n
-  cost = np.zeros(1 + n)
-  cost[0] = -1
-  pinv_t = np.linalg.pinv(jac).T
-  gp = pinv_t @ c
-  for d in dirs:
-    linprog(cost, A_eq=np.concatenate([d[:, None], -gp], 1), b_eq=np.zeros(3), A_ub=a_ub,
-            b_ub=b_ub, bounds=bounds, method="highs")
-  ga = np.linalg.solve(mass, jac.T).T @ c
-  for u in rays:
-    linprog(cost, A_eq=np.concatenate([u[:, None], -ga], 1), b_eq=np.zeros(3), A_ub=a_ub,
-            b_ub=b_ub, bounds=bounds, method="highs")
+  """One configuration by HiGHS: an LP per peak force along ``dirs`` and per radius ray in ``rays``,
+  tendons in ``[lo, hi]`` and under the constraint rows ``cons`` (or None)."""
+  f_min, f_max = np.full(c.shape[1], lo), np.full(c.shape[1], hi)
+  baselines.highs_ray_lengths(np.linalg.pinv(jac).T @ c, dirs, f_min, f_max, cons)
+  baselines.highs_ray_lengths(np.linalg.solve(mass, jac.T).T @ c, rays, f_min, f_max, cons)
 
 
 def add_arguments(p) -> None:

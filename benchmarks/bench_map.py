@@ -14,7 +14,8 @@ Cases (each in a fresh subprocess, which also gives its peak memory):
   ``human.acceleration_polytope`` for the DMI radius, JLI in numpy. Timed on a sample of hand
   configurations and scaled linearly to the candidate count of the ftm_jax case (stated in the
   result as ``projected``): per-voxel selection is not included, which favours the baseline.
-  ``--no-baselines`` skips it (e.g. on a GPU machine, against the CPU results).
+  ``--no-baselines`` skips it (e.g. on a GPU machine, against the CPU results). Its code:
+  :func:`benchmarks.baselines.mujoco_fingertips`, :func:`benchmarks.baselines.pycapacity_metrics`.
 * ``stages`` (``--stages``): where the time of a sample map goes. Candidate generation, MJX
   kinematics (tips, Jacobians, mass matrices), metrics (``assess_batch``) and per-voxel selection
   (``voxel_index`` + ``update_state``) of one chunk, each jitted and timed alone, and scaled by the
@@ -28,7 +29,7 @@ import time
 
 import numpy as np
 
-from benchmarks import common
+from benchmarks import baselines, common
 
 NAME = "map"
 MODULE = "benchmarks.bench_map"
@@ -86,53 +87,22 @@ def _ftm_case(case: dict) -> dict:
 
 
 def _baseline_case(case: dict) -> dict:
-  import mujoco
-  from pycapacity import algorithms as pa
-  from pycapacity import human as ph
+  import mujoco  # noqa: F401  (imported before timing)
+  from pycapacity import algorithms, human  # noqa: F401
   from ftm_jax.hand.model import load_hand
 
   hand = load_hand("shadow")
-  m, d = hand.mj_model, mujoco.MjData(hand.mj_model)
-  rot = hand.frame_rotation
   rng = np.random.default_rng(case["seed"])
   fingers = list(hand.fingers)
-  specs = {n: hand.fingers[n].spec for n in fingers}
-  full = np.zeros((m.nv, m.nv))
-  jacp = np.zeros((3, m.nv))
+  specs = {f: baselines.numpy_spec(hand.fingers[f].spec) for f in fingers}
   n = case["n"]
   qs = {f: rng.uniform(hand.fingers[f].q_min, hand.fingers[f].q_max,
                        (n, hand.fingers[f].num_joints)) for f in fingers}
-
-  def one_finger(f, jac, mass, q):
-    s = specs[f]
-    c = np.asarray(s.coupling)
-    h, dd = pa.hyper_plane_shift_method(np.linalg.pinv(jac).T @ c, s.f_min, s.f_max)
-    h, dd = np.asarray(h), np.asarray(dd).ravel()
-    hu = h @ np.asarray(s.directions).T
-    with np.errstate(divide="ignore", invalid="ignore"):
-      z = np.where(hu > 1e-12, dd[:, None] / hu, np.inf).min(axis=0)
-    fi = float(np.asarray(s.weights) @ z / np.sum(s.weights))
-    poly = ph.acceleration_polytope(jac, c, mass, s.f_min, s.f_max)
-    radius = max(0.0, float(np.min(poly.d)))
-    num = (s.q_max - s.q_min) ** 2 * np.abs(2 * q - s.q_max - s.q_min)
-    den = 4 * (s.q_max - q) ** 2 * (s.q_min - q) ** 2
-    jli = float(np.prod(np.sqrt(den / (den + num))))
-    return fi, radius, jli
-
   t0 = time.perf_counter()
+  kin = baselines.mujoco_fingertips(hand, qs, fingers)
   for k in range(n):
-    d.qpos[:] = hand.qpos0
     for f in fingers:
-      d.qpos[hand.fingers[f].qpos_adr] = qs[f][k]
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_comPos(m, d)
-    mujoco.mj_crb(m, d)
-    mujoco.mj_fullM(m, d, full)
-    for f in fingers:
-      fo = hand.fingers[f]
-      x = d.xpos[fo.tip_body] + d.xmat[fo.tip_body].reshape(3, 3) @ fo.tip_offset
-      mujoco.mj_jac(m, d, jacp, None, x, fo.tip_body)
-      one_finger(f, rot.T @ jacp[:, fo.dof_adr], full[np.ix_(fo.dof_adr, fo.dof_adr)], qs[f][k])
+      baselines.pycapacity_metrics(specs[f], kin[f]["jac"][k], kin[f]["mass"][k], qs[f][k])
   elapsed = time.perf_counter() - t0
   return {"hand_configs_timed": n, "finger_candidates_timed": n * len(fingers),
           "seconds": elapsed, "seconds_per_finger_candidate": elapsed / (n * len(fingers)),
@@ -212,9 +182,8 @@ def _stages_case(case: dict) -> dict:
 
 
 def run_case(case: dict) -> dict:
-  if case["kind"] == "stages":
-    return _stages_case(case)
-  return _ftm_case(case) if case["kind"] == "ftm_jax" else _baseline_case(case)
+  return common.dispatch(case, {"ftm_jax": _ftm_case, "baseline": _baseline_case,
+                                "stages": _stages_case})
 
 
 def add_arguments(p) -> None:
@@ -233,12 +202,8 @@ def add_arguments(p) -> None:
 
 
 def main(args) -> list:
-  p = dict(QUICK if args.quick else FULL)
-  for key in ("candidates", "index_candidates", "ik_seeds", "ik_fingers", "voxel_size",
-              "baseline_sample", "chunk", "repeats"):
-    val = getattr(args, key, None)
-    if val is not None:
-      p[key] = val
+  p = common.plan(args, FULL, QUICK, ("candidates", "index_candidates", "ik_seeds", "ik_fingers",
+                                      "voxel_size", "baseline_sample", "chunk", "repeats"))
   started, load0 = common.utc_now(), common.load_average()
   chunks = p["chunk"] if isinstance(p["chunk"], list) else [p["chunk"]]
   p["chunk"] = chunks
@@ -276,8 +241,7 @@ def main(args) -> list:
       e["baseline_projected_s"] = projected
       e["speedup_vs_mujoco_pycapacity"] = projected / r["run_s"]["median"]
     if "error" not in r:
-      mem = r.get("memory", {})
-      e["peak_memory_bytes"] = mem.get("device_peak_bytes") or mem.get("host_peak_rss_bytes")
+      e["peak_memory_bytes"] = common.peak_memory_bytes(r)
     entries.append(e)
   payload = common.header(NAME, args, everything, started, load0)
   payload.update({

@@ -21,7 +21,8 @@ Cases (each timed in a fresh subprocess, which also gives its peak memory):
   ``z d = J^{+T} C f``, ``f_min <= f <= f_max``).
 
 Float32 cases run with ``JAX_ENABLE_X64=0``, float64 ones in subprocesses with ``JAX_ENABLE_X64=1``;
-the baselines are NumPy/SciPy float64 and are measured once per run and compared with both.
+the baselines are NumPy/SciPy float64 and are measured once per run and compared with both. Their
+code is in :mod:`benchmarks.baselines`.
 
 FLOPs per configuration are counted from the code (:func:`flop_model`); XLA's own ``cost_analysis``
 of the vmapped program is recorded beside it as a cross-check (for the chunked cases: of one chunk's
@@ -41,7 +42,7 @@ import time
 
 import numpy as np
 
-from benchmarks import common
+from benchmarks import baselines, common
 
 NAME = "metrics"
 MODULE = "benchmarks.bench_metrics"
@@ -301,8 +302,7 @@ def _ftm_case(case: dict) -> dict:
   from ftm_jax import metrics
 
   dtype = case["dtype"]
-  if (dtype == "f64") != bool(jax.config.jax_enable_x64):
-    raise RuntimeError(f"dtype {dtype} needs JAX_ENABLE_X64={'1' if dtype == 'f64' else '0'}")
+  common.require_dtype(dtype)
   if case["api"] == "batch" and not hasattr(metrics, "assess_batch"):
     return {"skipped": "ftm_jax.metrics has no assess_batch"}
   fdt = jnp.float64 if dtype == "f64" else jnp.float32
@@ -329,11 +329,7 @@ def _ftm_case(case: dict) -> dict:
     batch_fn = lambda j, mm, qq: metrics.assess_batch(spec, j, mm, qq)
   fn = jax.jit(_chunked(batch_fn, case["chunk"]) if case.get("chunk") else batch_fn)
 
-  timing = common.time_call(lambda: fn(*args), repeats=case["repeats"],
-                            min_repeats=case["min_repeats"], max_seconds=case["max_seconds"])
-  memory = common.memory_snapshot()
-  out = timing.pop("result")
-  res = common.summarize(timing, n)
+  res, out, memory = common.measure(lambda: fn(*args), case, n)
   if case["fn"] == "assess":
     fi, radius, jli, hit = (np.asarray(x) for x in (out.fi, out.radius, out.jli, out.hit))
     res["checks"] = {"fi_mean_N": float(fi.mean()), "radius_mean": float(radius.mean()),
@@ -357,72 +353,36 @@ def _ftm_case(case: dict) -> dict:
   return res
 
 
-def _jli_np(q, q_min, q_max):
-  num = (q_max - q_min) ** 2 * np.abs(2 * q - q_max - q_min)
-  den = 4 * (q_max - q) ** 2 * (q_min - q) ** 2
-  return float(np.prod(np.sqrt(den / (den + num))))
-
-
-def _peak_forces_from_h(h, d, directions):
-  """Ray shooting from the origin in ``{x : H x <= d}`` along each direction (rows)."""
-  hu = h @ directions.T  # (K, r)
-  with np.errstate(divide="ignore", invalid="ignore"):
-    ratio = np.where(hu > 1e-12, d[:, None] / hu, np.inf)
-  return ratio.min(axis=0)
-
-
-def _spec_np():
-  spec = finger_spec()
-  c = np.asarray(spec.coupling, np.float64)
-  nt = c.shape[1]
-  f_min = np.broadcast_to(np.asarray(spec.f_min, np.float64), (nt,)).copy()
-  f_max = np.broadcast_to(np.asarray(spec.f_max, np.float64), (nt,)).copy()
-  return (c, f_min, f_max, np.asarray(spec.directions, np.float64),
-          np.asarray(spec.weights, np.float64), np.asarray(spec.q_min, np.float64),
-          np.asarray(spec.q_max, np.float64))
+def _baseline_inputs(case: dict):
+  """A baseline case's finger as float64 NumPy (:func:`benchmarks.baselines.numpy_spec`) and its
+  inputs (J, M, q) of ``case["n"]`` configurations (:func:`make_inputs`)."""
+  return (baselines.numpy_spec(finger_spec()),) + make_inputs(case["n"], case["seed"])
 
 
 def _pycapacity_case(case: dict) -> dict:
-  from pycapacity import algorithms as pa
-  from pycapacity import human as ph
+  from pycapacity import algorithms, human  # noqa: F401  (imported before timing)
 
-  c, f_min, f_max, dirs, w, q_min, q_max = _spec_np()
   n = case["n"]
-  jac, mass, q = make_inputs(n, case["seed"])
-
-  def fi_one(j):
-    h, d = pa.hyper_plane_shift_method(np.linalg.pinv(j).T @ c, f_min, f_max)
-    z = _peak_forces_from_h(np.asarray(h), np.asarray(d).ravel(), dirs)
-    return float(w @ z / w.sum()), z
-
-  def radius_library(j, mm):
-    poly = ph.acceleration_polytope(j, c, mm, f_min, f_max)
-    return max(0.0, float(np.min(poly.d)))
-
-  def radius_hps(j, mm):
-    _, d = pa.hyper_plane_shift_method(j @ np.linalg.inv(mm) @ c, f_min, f_max)
-    return max(0.0, float(np.min(d)))
-
-  radius_fn = radius_library if case["variant"] == "library" else radius_hps
+  spec, jac, mass, q = _baseline_inputs(case)
+  variant = case["variant"]
+  fi_one = lambda j: baselines.pycapacity_force_index(spec, j)
+  radius_fn = lambda j, mm: baselines.pycapacity_radius(spec, j, mm, variant)
+  jli_fn = lambda qq: baselines.joint_limit_index(qq, spec.q_min, spec.q_max)
 
   def run_all():
     out = np.empty((n, 3))
     for k in range(n):
       out[k, 0] = fi_one(jac[k])[0]
       out[k, 1] = radius_fn(jac[k], mass[k])
-      out[k, 2] = _jli_np(q[k], q_min, q_max)
+      out[k, 2] = jli_fn(q[k])
     return out
 
-  timing = common.time_call(run_all, repeats=case["repeats"], min_repeats=case["min_repeats"],
-                            max_seconds=case["max_seconds"])
-  memory = common.memory_snapshot()
-  vals = timing.pop("result")
-  res = common.summarize(timing, n)
+  res, vals, memory = common.measure(run_all, case, n)
   # time of each part alone (one pass each), to say where the time goes
   parts = {}
   for label, f in (("force_polytope_and_peaks", lambda k: fi_one(jac[k])),
                    ("acceleration_polytope_and_radius", lambda k: radius_fn(jac[k], mass[k])),
-                   ("jli", lambda k: _jli_np(q[k], q_min, q_max))):
+                   ("jli", lambda k: jli_fn(q[k]))):
     t = time.perf_counter()
     for k in range(n):
       f(k)
@@ -436,43 +396,28 @@ def _pycapacity_case(case: dict) -> dict:
 
 
 def _highs_case(case: dict) -> dict:
-  from scipy.optimize import linprog
+  import scipy.optimize  # noqa: F401  (imported before timing)
 
-  c, f_min, f_max, dirs, w, _, _ = _spec_np()
   n = case["n"]
-  jac, mass, q = make_inputs(n, case["seed"])
-  nt = c.shape[1]
-  cost = np.zeros(1 + nt)
-  cost[0] = -1.0
-  bounds = [(0.0, None)] + [(float(lo), float(hi)) for lo, hi in zip(f_min, f_max)]
-  b_eq = np.zeros(3)
+  spec, jac, mass, q = _baseline_inputs(case)
   status = {"failed_lps": 0}
 
   def fi_one(j):
-    a = np.linalg.pinv(j).T @ c  # (3, n): P_fft = {a f}
-    z = np.empty(len(dirs))
-    for i, d in enumerate(dirs):
-      a_eq = np.hstack([-d[:, None], a])  # a f - z d = 0
-      r = linprog(cost, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
-      if r.status != 0:
-        status["failed_lps"] += 1
-        z[i] = 0.0
-      else:
-        z[i] = r.x[0]
+    # P_fft = {J^{+T} C f}
+    z, failed = baselines.highs_ray_lengths(np.linalg.pinv(j).T @ spec.coupling, spec.directions,
+                                            spec.f_min, spec.f_max)
+    status["failed_lps"] += failed
     return z
 
   def run_all():
     status["failed_lps"] = 0
     return np.stack([fi_one(jac[k]) for k in range(n)])
 
-  timing = common.time_call(run_all, repeats=case["repeats"], min_repeats=case["min_repeats"],
-                            max_seconds=case["max_seconds"])
-  memory = common.memory_snapshot()
-  peaks = timing.pop("result")
-  res = common.summarize(timing, n)
-  res["lps_per_item"] = len(dirs)
+  res, peaks, memory = common.measure(run_all, case, n)
+  res["lps_per_item"] = len(spec.directions)
   res["failed_lps"] = status["failed_lps"]
-  res["agreement"] = _agreement(jac, mass, q, fi=peaks @ w / w.sum(), peaks=peaks)
+  res["agreement"] = _agreement(jac, mass, q, fi=peaks @ spec.weights / spec.weights.sum(),
+                                peaks=peaks)
   res["_memory"] = memory
   return res
 
@@ -497,14 +442,8 @@ def _agreement(jac, mass, q, **ref) -> dict:
 
 
 def run_case(case: dict) -> dict:
-  kind = case["kind"]
-  if kind == "ftm_jax":
-    return _ftm_case(case)
-  if kind == "pycapacity":
-    return _pycapacity_case(case)
-  if kind == "highs":
-    return _highs_case(case)
-  raise ValueError(f"unknown case kind {kind!r}")
+  return common.dispatch(case, {"ftm_jax": _ftm_case, "pycapacity": _pycapacity_case,
+                                "highs": _highs_case})
 
 
 # ----------------------------------------------------------------------------------- orchestration
@@ -536,11 +475,7 @@ PLAN_KEYS = ("sizes", "batch_sizes", "vmap_chunked_sizes", "batch_chunked_sizes"
 
 
 def plan(args) -> dict:
-  base = dict(QUICK if args.quick else FULL)
-  for key in PLAN_KEYS:
-    val = getattr(args, key, None)
-    if val is not None:
-      base[key] = val
+  base = common.plan(args, FULL, QUICK, PLAN_KEYS)
   base["chunk"] = args.chunk
   base["quick"] = bool(args.quick)
   base["seed"] = args.seed
@@ -614,17 +549,10 @@ def _entry(r: dict, flops: dict | None) -> dict:
   if "error" in r or "skipped" in r:
     e.update({k: r[k] for k in ("error", "skipped") if k in r})
     return e
-  for k in ("items", "repeats", "time_s", "first_call_s", "compile_s", "throughput_items_per_s",
-            "throughput_best_items_per_s", "time_per_item_s", "checks", "xla_cost_analysis",
-            "time_per_item_parts_s", "agreement", "lps_per_item", "failed_lps",
-            "rss_before_case_bytes", "memory", "load_average", "wait_for_idle",
-            "worker_wall_s"):
-    if k in r:
-      e[k] = r[k]
-  mem = r.get("memory", {})
-  e["peak_memory_bytes"] = mem.get("device_peak_bytes") or mem.get("host_peak_rss_bytes")
-  e["peak_memory_kind"] = ("device peak_bytes_in_use" if mem.get("device_peak_bytes")
-                           else "host peak RSS of the case's process")
+  common.copy_fields(e, r, common.TIMING_FIELDS + (
+      "checks", "xla_cost_analysis", "time_per_item_parts_s", "agreement", "lps_per_item",
+      "failed_lps") + common.WORKER_FIELDS)
+  e.update(common.peak_memory_fields(r))
   e["items_unit"] = "configurations"
   if flops and c["kind"] == "ftm_jax" and c["fn"] == "assess" and e.get("throughput_items_per_s"):
     e["achieved_flop_per_s"] = flops["flops_per_config"] * e["throughput_items_per_s"]
@@ -641,34 +569,27 @@ def main(args) -> list:
   isolate = not (args.quick or args.no_isolate)
   print(f"[metrics] plan: {p}", flush=True)
   base_cases = [] if args.no_baselines else _baseline_cases(p)
-  per_dtype, baselines = {}, []
+  per_dtype, base_results = {}, []
   if isolate:
     # float64 (the baselines' own precision): their agreement with ftm_jax is checked in float64
-    baselines = common.run_cases(MODULE, base_cases, x64=True, isolate=True)
+    base_results = common.run_cases(MODULE, base_cases, x64=True, isolate=True)
     for dt in p["dtypes"]:
       per_dtype[dt] = common.run_cases(MODULE, _cases(p, dt), x64=(dt == "f64"), isolate=True)
   else:  # one process per dtype; the baselines share the float64 one
     for dt in p["dtypes"]:
       extra = base_cases if dt == "f64" else []
       rs = common.run_cases(MODULE, _cases(p, dt) + extra, x64=(dt == "f64"), isolate=False)
-      baselines += [r for r in rs if r["case"]["kind"] != "ftm_jax"]
+      base_results += [r for r in rs if r["case"]["kind"] != "ftm_jax"]
       per_dtype[dt] = [r for r in rs if r["case"]["kind"] == "ftm_jax"]
     if base_cases and "f64" not in p["dtypes"]:
-      baselines = common.run_cases(MODULE, base_cases, x64=True, isolate=False)
-  everything = baselines + [r for rs in per_dtype.values() for r in rs]
+      base_results = common.run_cases(MODULE, base_cases, x64=True, isolate=False)
+  everything = base_results + [r for rs in per_dtype.values() for r in rs]
   device = common.device_tag(args, everything)
-  base_entries = [_entry(r, None) for r in baselines]
+  base_entries = [_entry(r, None) for r in base_results]
   written = []
   for dt, rs in per_dtype.items():
     flops = flop_model(itemsize=8 if dt == "f64" else 4)
     entries = [_entry(r, flops) for r in rs]
-    comps = []
-    for e in entries:
-      if not e.get("throughput_items_per_s"):
-        continue
-      for b in base_entries:
-        if b.get("throughput_items_per_s"):
-          comps.append(common.compare(e, b))
     headline = {}
     full = [e for e in entries
             if e["name"].startswith("ftm_jax/") and e.get("throughput_items_per_s")]
@@ -676,13 +597,8 @@ def main(args) -> list:
       best = max(full, key=lambda e: e["throughput_items_per_s"])
       headline = {"ftm_jax_case": f"{best['name']} n={best.get('n')}",
                   "ftm_jax_configs_per_s": best["throughput_items_per_s"],
-                  "achieved_flop_per_s": best.get("achieved_flop_per_s")}
-      for b in base_entries:
-        if b.get("throughput_items_per_s"):
-          headline[f"{b['name']}_configs_per_s"] = b["throughput_items_per_s"]
-          c = common.compare(best, b)
-          headline[f"speedup_vs_{b['name']}"] = c["ratio"]
-          headline[f"speedup_vs_{b['name']}_best_times"] = c.get("ratio_best")
+                  "achieved_flop_per_s": best.get("achieved_flop_per_s"),
+                  **common.speedups(best, base_entries, "configs")}
       by_case = {}
       for e in full:
         if e["throughput_items_per_s"] > by_case.get(e["name"], {}).get("configs_per_s", 0):
@@ -709,29 +625,10 @@ def main(args) -> list:
             "items": "one configuration = FI (9 peak forces) + DMI radius + JLI from (J, M, q)",
         },
         "flop_model": flops,
-        "baselines_dtype": "f64 (NumPy/SciPy)",
-        "cases": entries + base_entries,
-        "comparisons": comps,
-        "comparison_note": "ratio = ftm_jax configurations/s over the baseline's, both measured "
-                           "in this run (each case in its own fresh subprocess)",
-        "headline": headline,
+        **common.comparison_fields(
+            entries, base_entries, "f64 (NumPy/SciPy)",
+            "ratio = ftm_jax configurations/s over the baseline's, both measured in this run (each "
+            "case in its own fresh subprocess)", headline),
     })
-    path = common.write_result(NAME, device, dt, payload)
-    written.append(path)
-    _print_summary(dt, entries, base_entries, headline, path)
+    written.append(common.write_and_report(NAME, device, dt, payload, "configs/s", 22))
   return written
-
-
-def _print_summary(dt, entries, base_entries, headline, path):
-  print(f"[metrics] {dt}: wrote {path}")
-  for e in entries + base_entries:
-    if "error" in e or "skipped" in e:
-      print(f"    {e['name']:<22} n={e.get('n')!s:<8} {'ERROR' if 'error' in e else 'skipped'}")
-      continue
-    mem = e.get("peak_memory_bytes") or 0
-    print(f"    {e['name']:<22} n={e.get('n')!s:<8} median {e['time_s']['median']:.4g} s  "
-          f"{e['throughput_items_per_s']:.4g} configs/s  compile {e['compile_s']:.3g} s  "
-          f"peak {mem / 2**20:.0f} MiB")
-  if headline:
-    print("    headline: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-                                      for k, v in headline.items()), flush=True)

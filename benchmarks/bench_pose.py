@@ -7,9 +7,9 @@ each target's voxel, refines its stored best configuration by at most ``--iterat
 
 Targets, fixed by ``--seed``:
 
-* ``fk``: fingertips of random configurations within the joint limits (MuJoCo C API), kept where the
-  voxel is reachable: reachable by construction (online use: a grasp planner asks for points the
-  finger can reach);
+* ``fk``: fingertips of random configurations within the joint limits (MuJoCo C API,
+  :func:`ftm_jax.hand.mujoco_c.mujoco_kinematics`), kept where the voxel is reachable: reachable by
+  construction (online use: a grasp planner asks for points the finger can reach);
 * ``uniform``: uniform points inside random reachable voxels, some of which lie outside the workspace
   (a voxel the workspace only touches): those run the refinement until it stalls.
 
@@ -47,20 +47,6 @@ def _setup(voxel_size: float, candidates: int):
   return hand, mp
 
 
-def _mujoco_tips(hand, qs):
-  import mujoco
-  f = hand.finger(FINGER)
-  m, d = hand.mj_model, mujoco.MjData(hand.mj_model)
-  out = np.zeros((len(qs), 3))
-  for k, q in enumerate(qs):
-    d.qpos[:] = hand.qpos0
-    d.qpos[f.qpos_adr] = q
-    mujoco.mj_kinematics(m, d)
-    x = d.xpos[f.tip_body] + d.xmat[f.tip_body].reshape(3, 3) @ f.tip_offset
-    out[k] = hand.frame_rotation.T @ (x - hand.frame_origin)
-  return out
-
-
 def make_targets(hand, mp, kind: str, n: int, seed: int) -> np.ndarray:
   """(n, 3) targets of the given kind (module docstring), deterministic in ``seed``."""
   rng = np.random.default_rng(seed)
@@ -68,11 +54,12 @@ def make_targets(hand, mp, kind: str, n: int, seed: int) -> np.ndarray:
     reach = np.argwhere(mp.reachable)
     idx = reach[rng.integers(0, len(reach), n)]
     return mp.origin + mp.voxel_size * (idx + rng.uniform(-0.5, 0.5, idx.shape))
+  from ftm_jax.hand.mujoco_c import mujoco_kinematics
   f = hand.finger(FINGER)
   out = []
   while sum(len(o) for o in out) < n:
     q = f.q_min + (f.q_max - f.q_min) * rng.uniform(0.0, 1.0, (4 * n, f.num_joints))
-    tips = _mujoco_tips(hand, q)
+    tips = np.stack([mujoco_kinematics(hand, {FINGER: qk})[FINGER][0] for qk in q])
     vox, inside = mp.voxel_of(tips)
     ok = inside & mp.reachable[tuple(np.clip(vox, 0, np.asarray(mp.shape) - 1).T)]
     out.append(tips[ok])
@@ -88,11 +75,8 @@ def run_case(case: dict) -> dict:
   if case["n"] == 1:
     targets = targets[0]
   fn = lambda: best_pose(mp, hand, targets, iterations=case["iterations"])
-  timing = common.time_call(fn, repeats=case["repeats"], min_repeats=min(3, case["repeats"]),
-                            max_seconds=case["max_seconds"])
-  memory = common.memory_snapshot()
-  out = jax.tree_util.tree_map(np.asarray, timing.pop("result"))
-  res = common.summarize(timing, case["n"])
+  res, out, memory = common.measure(fn, case, case["n"])
+  out = jax.tree_util.tree_map(np.asarray, out)
   err = np.atleast_1d(out.tip_error)
   reach = np.atleast_1d(out.reachable)
   e = err[reach]
@@ -139,24 +123,18 @@ def _entry(r: dict) -> dict:
   if "error" in r:
     e["error"] = r["error"]
     return e
-  for k in ("items", "repeats", "time_s", "first_call_s", "compile_s", "throughput_items_per_s",
-            "throughput_best_items_per_s", "time_per_item_s", "accuracy", "map", "model_dtype",
-            "rss_before_case_bytes", "memory", "load_average", "worker_wall_s"):
-    if k in r:
-      e[k] = r[k]
-  mem = r.get("memory", {})
-  e["peak_memory_bytes"] = mem.get("device_peak_bytes") or mem.get("host_peak_rss_bytes")
-  e["peak_memory_kind"] = ("device peak_bytes_in_use" if mem.get("device_peak_bytes")
-                           else "host peak RSS of the worker process (all cases share it)")
+  # the worker fields but wait_for_idle: the cases share one worker process and its one wait
+  common.copy_fields(e, r, common.TIMING_FIELDS + ("accuracy", "map", "model_dtype",
+                                                   "rss_before_case_bytes", "memory",
+                                                   "load_average", "worker_wall_s"))
+  e.update(common.peak_memory_fields(
+      r, host_kind="host peak RSS of the worker process (all cases share it)"))
   return e
 
 
 def main(args) -> list:
-  p = dict(QUICK if args.quick else FULL)
-  for key in ("sizes", "voxel_size", "candidates", "repeats", "max_seconds"):
-    val = getattr(args, key, None)
-    if val is not None:
-      p[key] = val
+  p = common.plan(args, FULL, QUICK,
+                  ("sizes", "voxel_size", "candidates", "repeats", "max_seconds"))
   p["seed"], p["iterations"] = args.seed, args.iterations
   started, load0 = common.utc_now(), common.load_average()
   print(f"[pose] plan: {p}", flush=True)

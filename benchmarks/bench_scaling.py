@@ -75,11 +75,7 @@ def plot(entries, path, title):
 
 
 def main(args) -> list:
-  p = dict(QUICK if args.quick else FULL)
-  for key in ("sizes", "chunk", "fingers", "repeats"):
-    val = getattr(args, key, None)
-    if val is not None:
-      p[key] = val
+  p = common.plan(args, FULL, QUICK, ("sizes", "chunk", "fingers", "repeats"))
   started, load0 = common.utc_now(), common.load_average()
   cases = [dict(n=n, chunk=p["chunk"], repeats=p["repeats"], fingers=p["fingers"], seed=args.seed,
                 label=f"n={n}") for n in p["sizes"]]
@@ -87,10 +83,7 @@ def main(args) -> list:
   device = common.device_tag(args, results)
   entries = []
   for r in results:
-    e = dict(r)
-    mem = r.get("memory", {})
-    e["peak_memory_bytes"] = mem.get("device_peak_bytes") or mem.get("host_peak_rss_bytes")
-    entries.append(e)
+    entries.append({**r, "peak_memory_bytes": common.peak_memory_bytes(r)})
   ok = [e for e in entries if "error" not in e]
   sat = max(ok, key=lambda e: e["candidates_per_s"]) if ok else None
   payload = common.header(NAME, args, results, started, load0)

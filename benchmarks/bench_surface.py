@@ -4,7 +4,7 @@ force it approximates, and how direction-sampled estimates converge as the direc
 Workload: the bundled Shadow Hand's index finger (0.01 C4, 0.5-100 N, FMV [0, 0, -1]); its map at the
 test suite's small-map settings (4 mm voxels, 2^15 quasi-random candidates, key 0), built in a float32
 worker; then, in a float64 worker, at every reachable voxel's stored best q (Jacobian from MuJoCo's C
-API, float64):
+API, float64, :func:`benchmarks.baselines.mujoco_fingertips`):
 
 * ``eq16``: :func:`ftm_jax.metrics.surface.mean_peak_force_surface` (S = ∂P ∩ {d0.x >= 0}, order 16,
   with its error estimate), and ``eq16_cut`` (S including the cut face);
@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import common
+from benchmarks import baselines, common
 
 NAME = "surface"
 MODULE = "benchmarks.bench_surface"
@@ -56,25 +56,6 @@ def _map_case(case: dict) -> dict:
           "build_seconds": mp.metadata.get("seconds")}
 
 
-def _jacobians(hand, qs):
-  """(N, 3, m) translational tip Jacobians in the hand frame, MuJoCo C API, float64."""
-  import mujoco
-  f = hand.finger(FINGER)
-  m, d = hand.mj_model, mujoco.MjData(hand.mj_model)
-  jacp = np.zeros((3, m.nv))
-  rot = np.asarray(hand.frame_rotation)
-  out = np.zeros((len(qs), 3, f.num_joints))
-  for k, q in enumerate(qs):
-    d.qpos[:] = hand.qpos0
-    d.qpos[f.qpos_adr] = q
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_comPos(m, d)
-    x = d.xpos[f.tip_body] + d.xmat[f.tip_body].reshape(3, 3) @ f.tip_offset
-    mujoco.mj_jac(m, d, jacp, None, x, f.tip_body)
-    out[k] = rot.T @ jacp[:, f.dof_adr]
-  return out
-
-
 def _stats(est, ref):
   rel = est / ref - 1.0
   return {"mean_rel_err": float(np.mean(rel)), "mean_abs_rel_err": float(np.mean(np.abs(rel))),
@@ -90,8 +71,7 @@ def _study_case(case: dict) -> dict:
   from ftm_jax.metrics import front, surface
   from ftm_jax.metrics.directions import PAPER_WEIGHTS, hemisphere_directions
 
-  if not jax.config.jax_enable_x64:
-    raise RuntimeError("the study runs in float64 (JAX_ENABLE_X64=1)")
+  common.require_dtype("f64")  # the study runs in float64
   hand = load_hand("shadow")
   mp = load_map(case["path"])
   spec = hand.finger(FINGER).spec
@@ -101,7 +81,7 @@ def _study_case(case: dict) -> dict:
   if case["max_voxels"]:
     qs = qs[np.random.default_rng(case["seed"]).permutation(len(qs))[:case["max_voxels"]]]
   n = len(qs)
-  jac = jnp.asarray(_jacobians(hand, qs))
+  jac = jnp.asarray(baselines.mujoco_fingertips(hand, {FINGER: qs})[FINGER]["jac"])
 
   def batched(fn):
     return jax.jit(lambda j: jax.lax.map(fn, j, batch_size=CHUNK))
@@ -196,11 +176,7 @@ def _plot(study: dict, ratios: dict, path: str) -> Path:
 
 
 def run_case(case: dict) -> dict:
-  if case["kind"] == "map":
-    return _map_case(case)
-  if case["kind"] == "study":
-    return _study_case(case)
-  raise ValueError(f"unknown case kind {case['kind']!r}")
+  return common.dispatch(case, {"map": _map_case, "study": _study_case})
 
 
 # ----------------------------------------------------------------------------------- orchestration
@@ -211,12 +187,9 @@ def add_arguments(p) -> None:
 
 
 def main(args) -> list:
-  p = dict(QUICK if args.quick else FULL)
-  if getattr(args, "max_voxels", None):
+  p = common.plan(args, FULL, QUICK, ("repeats", "max_seconds"))
+  if getattr(args, "max_voxels", None):  # 0 keeps the default
     p["max_voxels"] = args.max_voxels
-  for key in ("repeats", "max_seconds"):
-    if getattr(args, key, None) is not None:
-      p[key] = getattr(args, key)
   started, load0 = common.utc_now(), common.load_average()
   print(f"[surface] plan: {p}", flush=True)
   with tempfile.TemporaryDirectory(prefix="ftmbench-surface-") as tmp:

@@ -4,7 +4,11 @@
 * a timing loop that waits for JAX's asynchronous dispatch (:func:`time_call`);
 * a runner that executes cases in fresh Python subprocesses and reads back their results and peak
   memory (:func:`run_cases`, with :mod:`benchmarks._worker` on the other side);
-* the JSON writer (:func:`write_result`).
+* the JSON writer (:func:`write_result`);
+* the pieces every sub-benchmark repeats: its sizes from FULL/QUICK and the command line
+  (:func:`plan`), the x64 check of a worker (:func:`require_dtype`), the dispatch of a case by kind
+  (:func:`dispatch`), and the fields of a result entry (:func:`copy_fields`,
+  :func:`peak_memory_bytes`, :func:`peak_memory_fields`, :func:`comparisons`).
 
 This module imports neither JAX nor any library under test at import time: the orchestrating
 process stays light, and on a GPU it does not grab device memory that the workers need.
@@ -154,6 +158,61 @@ def dtype_tag(x64: bool) -> str:
   return "f64" if x64 else "f32"
 
 
+# ------------------------------------------------------------------------------------------- plans
+
+def plan(args, full: dict, quick: dict, keys: Iterable[str]) -> dict:
+  """The sizes of a run: a copy of ``quick`` under ``--quick``, else of ``full``, with each of
+  ``keys`` replaced by the command-line argument of that name where one was given (not None).
+
+  Args:
+    args: the parsed command line (``argparse.Namespace``).
+    full: the sub-benchmark's full-size settings.
+    quick: its smoke-test settings.
+    keys: the settings that command-line arguments of the same name override.
+
+  Returns:
+    a new dict of settings.
+  """
+  out = dict(quick if getattr(args, "quick", False) else full)
+  for key in keys:
+    val = getattr(args, key, None)
+    if val is not None:
+      out[key] = val
+  return out
+
+
+def require_dtype(dtype: str) -> None:
+  """Fail unless this (worker) process runs JAX in the case's precision.
+
+  Args:
+    dtype: ``"f32"`` or ``"f64"``.
+
+  Raises:
+    RuntimeError: ``jax_enable_x64`` does not match ``dtype`` (the runner sets ``JAX_ENABLE_X64``).
+  """
+  import jax
+  if (dtype == "f64") != bool(jax.config.jax_enable_x64):
+    raise RuntimeError(f"dtype {dtype} needs JAX_ENABLE_X64={'1' if dtype == 'f64' else '0'}")
+
+
+def dispatch(case: dict, handlers: dict[str, Callable[[dict], dict]]) -> dict:
+  """``run_case`` of a sub-benchmark: the handler of ``case["kind"]`` called on the case.
+
+  Args:
+    case: the case (its ``kind`` picks the handler).
+    handlers: kind -> function of the case.
+
+  Returns:
+    what the handler returns.
+
+  Raises:
+    ValueError: no handler for the case's kind.
+  """
+  if case["kind"] not in handlers:
+    raise ValueError(f"unknown case kind {case['kind']!r}")
+  return handlers[case["kind"]](case)
+
+
 # ------------------------------------------------------------------------------------------ timing
 
 def _block(x):
@@ -220,6 +279,27 @@ def summarize(timing: dict, items: int) -> dict:
       "throughput_best_items_per_s": items / timing["min_s"] if timing["min_s"] > 0 else None,
       "time_per_item_s": med / items if items else None,
   }
+
+
+def measure(fn: Callable[[], Any], case: dict, items: int) -> tuple[dict, Any, dict]:
+  """Time a case's work with :func:`time_call` under the case's ``repeats``, ``min_repeats``
+  (default ``min(3, repeats)``) and ``max_seconds``, then take the memory snapshot.
+
+  Args:
+    fn: the measured work.
+    case: the case (its repeat settings).
+    items: items one call of ``fn`` does, for :func:`summarize`.
+
+  Returns:
+    ``(summary, result, memory)``: :func:`summarize` of the timing, the last call's result, and
+    :func:`memory_snapshot` taken right after the timing.
+  """
+  timing = time_call(fn, repeats=case["repeats"],
+                     min_repeats=case.get("min_repeats", min(3, case["repeats"])),
+                     max_seconds=case["max_seconds"])
+  memory = memory_snapshot()
+  out = timing.pop("result")
+  return summarize(timing, items), out, memory
 
 
 # ------------------------------------------------------------------------------------------ memory
@@ -433,6 +513,169 @@ def header(name: str, args, worker_results: Iterable[dict], started: str, load_s
                        "note": "1/5/15-min load averages of the host (also per case); well above "
                                "the core count means other processes competed for the CPU"},
   }
+
+
+#: Timing fields of :func:`summarize` that result entries copy from a case's result.
+TIMING_FIELDS = ("items", "repeats", "time_s", "first_call_s", "compile_s",
+                 "throughput_items_per_s", "throughput_best_items_per_s", "time_per_item_s")
+#: Fields :func:`run_cases` and the worker add to every case's result.
+WORKER_FIELDS = ("rss_before_case_bytes", "memory", "load_average", "wait_for_idle",
+                 "worker_wall_s")
+
+
+def copy_fields(entry: dict, result: dict, keys: Iterable[str]) -> dict:
+  """Copy ``keys`` that ``result`` has into ``entry``, in the order of ``keys``.
+
+  Args:
+    entry: the result entry being built (changed in place).
+    result: a case's result from :func:`run_cases`.
+    keys: the fields to copy.
+
+  Returns:
+    ``entry``.
+  """
+  for k in keys:
+    if k in result:
+      entry[k] = result[k]
+  return entry
+
+
+def peak_memory_bytes(result: dict) -> int | None:
+  """A case's peak memory: the device peak where the worker saw one, else the host peak RSS.
+
+  Args:
+    result: a case's result from :func:`run_cases` (its ``memory`` snapshot).
+
+  Returns:
+    bytes, or None without a snapshot.
+  """
+  mem = result.get("memory", {})
+  return mem.get("device_peak_bytes") or mem.get("host_peak_rss_bytes")
+
+
+def peak_memory_fields(result: dict,
+                       host_kind: str = "host peak RSS of the case's process") -> dict:
+  """The ``peak_memory_bytes`` and ``peak_memory_kind`` fields of a result entry.
+
+  Args:
+    result: a case's result from :func:`run_cases`.
+    host_kind: what the host figure is, where there is no device peak.
+
+  Returns:
+    ``{"peak_memory_bytes": ..., "peak_memory_kind": ...}``.
+  """
+  device = result.get("memory", {}).get("device_peak_bytes")
+  return {"peak_memory_bytes": peak_memory_bytes(result),
+          "peak_memory_kind": "device peak_bytes_in_use" if device else host_kind}
+
+
+def comparisons(entries: Iterable[dict], baselines: Iterable[dict]) -> list[dict]:
+  """:func:`compare` of every entry with every baseline, where both have a throughput.
+
+  Args:
+    entries: the measured cases' entries.
+    baselines: the baselines' entries.
+
+  Returns:
+    the comparisons, entry by entry, baseline by baseline.
+  """
+  baselines = [b for b in baselines if b.get("throughput_items_per_s")]
+  return [compare(e, b) for e in entries if e.get("throughput_items_per_s") for b in baselines]
+
+
+def comparison_fields(entries: list[dict], baselines: list[dict], baselines_dtype: str,
+                      note: str, headline: dict) -> dict:
+  """The fields of a result file that compares cases with baselines measured in the same run.
+
+  Args:
+    entries: the measured cases' entries.
+    baselines: the baselines' entries.
+    baselines_dtype: the baselines' precision, in words.
+    note: what a comparison's ratio is.
+    headline: the file's headline.
+
+  Returns:
+    ``baselines_dtype``, ``cases`` (entries, then baselines), ``comparisons``
+    (:func:`comparisons`), ``comparison_note`` and ``headline``, in this order.
+  """
+  return {"baselines_dtype": baselines_dtype, "cases": entries + baselines,
+          "comparisons": comparisons(entries, baselines), "comparison_note": note,
+          "headline": headline}
+
+
+def write_and_report(name: str, device: str, dtype: str, payload: dict, unit: str,
+                     width: int) -> Path:
+  """:func:`write_result`, then the file's cases (:func:`print_entries`) and headline on the
+  console.
+
+  Args:
+    name: the sub-benchmark.
+    device: the device tag of the file name.
+    dtype: ``"f32"`` or ``"f64"``.
+    payload: the file's contents (with ``cases`` and ``headline``).
+    unit: the throughput's unit (e.g. ``"configs/s"``).
+    width: the width of the name column.
+
+  Returns:
+    the path written.
+  """
+  path = write_result(name, device, dtype, payload)
+  print(f"[{name}] {dtype}: wrote {path}")
+  print_entries(payload["cases"], unit, width)
+  print_headline(payload.get("headline") or {})
+  return path
+
+
+def speedups(best: dict, baselines: Iterable[dict], unit: str) -> dict:
+  """Headline fields of the best case against each baseline that has a throughput.
+
+  Args:
+    best: the entry of the fastest case.
+    baselines: the baselines' entries.
+    unit: what one item is, for the baseline's throughput key (e.g. ``"configs"``).
+
+  Returns:
+    per baseline ``<name>_<unit>_per_s``, ``speedup_vs_<name>`` and
+    ``speedup_vs_<name>_best_times`` (the ratios of :func:`compare`).
+  """
+  out = {}
+  for b in baselines:
+    if b.get("throughput_items_per_s"):
+      c = compare(best, b)
+      out[f"{b['name']}_{unit}_per_s"] = b["throughput_items_per_s"]
+      out[f"speedup_vs_{b['name']}"] = c["ratio"]
+      out[f"speedup_vs_{b['name']}_best_times"] = c.get("ratio_best")
+  return out
+
+
+def print_entries(entries: Iterable[dict], unit: str, width: int) -> None:
+  """One console line per timed entry: median time, throughput, compile time and peak memory.
+
+  Args:
+    entries: result entries (``name``, ``n``, :func:`summarize` fields, ``peak_memory_bytes``); an
+      entry with ``error`` or ``skipped`` prints as such.
+    unit: the throughput's unit (e.g. ``"configs/s"``).
+    width: the width of the name column.
+  """
+  for e in entries:
+    head = f"    {e['name']:<{width}} n={e.get('n')!s:<8}"
+    if "error" in e or "skipped" in e:
+      print(f"{head} {'ERROR' if 'error' in e else 'skipped'}")
+      continue
+    mib = (e.get("peak_memory_bytes") or 0) / 2**20
+    print(f"{head} median {e['time_s']['median']:.4g} s  {e['throughput_items_per_s']:.4g} {unit}  "
+          f"compile {e['compile_s']:.3g} s  peak {mib:.0f} MiB")
+
+
+def print_headline(headline: dict) -> None:
+  """The headline on one console line (floats to 4 significant digits); nothing when empty.
+
+  Args:
+    headline: the result file's ``headline``.
+  """
+  if headline:
+    print("    headline: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                                      for k, v in headline.items()), flush=True)
 
 
 def compare(case: dict, baseline: dict) -> dict:

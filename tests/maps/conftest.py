@@ -70,10 +70,11 @@ def oracle(shadow):
   """``oracle(finger, q (N, m), kinematics="mjx"|"mujoco") -> dict`` of tip, fi, radius, jli,
   peak_forces (numpy), one configuration at a time: ``metrics.assess`` (vmapped, jitted once per
   finger) on the kinematics of ``finger_kinematics`` (MJX, called per configuration: its compiled
-  program is cached on the hand) or of MuJoCo's C API (``mj_forward``, ``mj_jac``, ``mj_fullM``),
-  an implementation independent of MJX, fast enough for every candidate of a map."""
-  import mujoco
-
+  program is cached on the hand) or of MuJoCo's C API (``mj_kinematics``, ``mj_comPos``, ``mj_crb``,
+  ``mj_fullM``, ``mj_jac``: :func:`benchmarks.baselines.mujoco_fingertips`, the loop that the
+  kinematics benchmark times), an implementation independent of MJX, fast enough for every
+  candidate of a map."""
+  from benchmarks.baselines import mujoco_fingertips
   from ftm_jax.hand.kinematics import finger_kinematics
   from ftm_jax.metrics import assess
 
@@ -84,22 +85,8 @@ def oracle(shadow):
     return tuple(np.stack([np.asarray(getattr(k, f)) for k in ks]) for f in ("tip", "jac", "mass"))
 
   def mujoco_kinematics(finger, qs):
-    m, f = shadow.mj_model, shadow.finger(finger)
-    d = mujoco.MjData(m)
-    full, jacp = np.zeros((m.nv, m.nv)), np.zeros((3, m.nv))
-    rot, org = shadow.frame_rotation, shadow.frame_origin
-    tips, jacs, masses = [], [], []
-    for q in qs:
-      d.qpos[:] = shadow.qpos0
-      d.qpos[f.qpos_adr] = q
-      mujoco.mj_forward(m, d)
-      mujoco.mj_fullM(m, d, full)
-      point = d.xpos[f.tip_body] + d.xmat[f.tip_body].reshape(3, 3) @ f.tip_offset
-      mujoco.mj_jac(m, d, jacp, None, point, f.tip_body)
-      tips.append(rot.T @ (point - org))
-      jacs.append(rot.T @ jacp[:, f.dof_adr])
-      masses.append(full[np.ix_(f.dof_adr, f.dof_adr)])
-    return np.asarray(tips), np.asarray(jacs), np.asarray(masses)
+    kin = mujoco_fingertips(shadow, {finger: qs})[finger]
+    return kin["tip"], kin["jac"], kin["mass"]
 
   def run(finger, q, kinematics="mjx"):
     q = np.asarray(q, np.float32)

@@ -18,10 +18,10 @@ from __future__ import annotations
 import json
 
 import jax
-import mujoco
 import numpy as np
 import pytest
 
+from ftm_jax.hand.mujoco_c import mujoco_kinematics
 from ftm_jax.maps import pose
 
 T = 256
@@ -31,16 +31,7 @@ COUNTS = dict(fk=120, interior=48, boundary=64, stored=8, unreachable=8, off_gri
 
 def mujoco_tips(hand, finger, qs):
   """Fingertip positions (N, 3) in the hand frame from MuJoCo's C API (float64)."""
-  f = hand.finger(finger)
-  m, d = hand.mj_model, mujoco.MjData(hand.mj_model)
-  out = np.zeros((len(qs), 3))
-  for k, q in enumerate(qs):
-    d.qpos[:] = hand.qpos0
-    d.qpos[f.qpos_adr] = q
-    mujoco.mj_kinematics(m, d)
-    x = d.xpos[f.tip_body] + d.xmat[f.tip_body].reshape(3, 3) @ f.tip_offset
-    out[k] = hand.frame_rotation.T @ (x - hand.frame_origin)
-  return out
+  return np.stack([mujoco_kinematics(hand, {finger: q})[finger][0] for q in qs])
 
 
 def _neighbours_reachable(mp, idx):
