@@ -77,8 +77,8 @@ def _equivalent_candidates(counts, means, target):
 
 def _refine_case(case):
   jax, hand = _jax_setup(case)
-  from ftm_jax.design import refine as R
-  from ftm_jax.maps import build_map
+  from ftm_jax.maps import build_map, compare
+  from ftm_jax.maps import refine as R
 
   n0 = case["candidates"]
   counts = [n0] + [n0 * f for f in case["factors"]]
@@ -115,11 +115,11 @@ def _refine_case(case):
     out = {"r_ref": r_ref, "voxels": maps[n0][f].num_reachable,
            "joints": len(hand.finger(f).joint_names)}
     for mode in modes:
-      out[f"gain_{mode}"] = R.refinement_gain(maps[n0][f], refined[mode][f])
+      out[f"gain_{mode}"] = compare.refinement_gain(maps[n0][f], refined[mode][f])
     labels = {f"N={n}": maps[n][f] for n in counts}
     for mode in modes:
       labels[f"N={n0}+refine[{mode}]"] = refined[mode][f]
-    cm = R.common_voxel_means(labels, r_ref)
+    cm = compare.common_voxel_means(labels, r_ref)
     unref = [cm["means"][f"N={n}"] for n in counts]
     out["common_voxels"] = cm["voxels"]
     out["common_means"] = cm["means"]
