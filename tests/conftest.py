@@ -31,3 +31,52 @@ def small_maps(shadow):
   """Whole-hand maps of the bundled hand at 4 mm with 2^15 quasi-random candidates (key 0)."""
   from ftm_jax.maps import build_map
   return build_map(shadow, None, key=jax.random.key(0), **SMALL_MAP)
+
+
+def make_tiny_map(finger="index", joints=("FFJ4", "FFJ3", "FFJ2", "FFJ1"), *, shape=(4, 3, 2),
+                  origin=(0.06, -0.004, -0.05), voxel_size=0.004, seed=0):
+  """A small FtmMap made with numpy alone (no build, no compile) of the bundled hand's finger:
+  ``shape`` voxels, about half reachable, metrics and counts where reachable and 0 elsewhere, the
+  paper's 9 directions about ``[0, 0, -1]``; its metadata records the bundled hand and spec text as
+  ``build_map`` does. For tests of files and of the command line, not of the metrics."""
+  import numpy as np
+  from ftm_jax.hand.model import bundled_spec_path
+  from ftm_jax.maps.ftm_map import FtmMap
+  from ftm_jax.maps.grid import Grid
+  from ftm_jax.metrics import presets
+  from ftm_jax.metrics.directions import PAPER_WEIGHTS
+
+  rng = np.random.default_rng(seed)
+  reach = rng.random(shape) < 0.5
+  reach.flat[0] = True
+  f32 = lambda a: np.where(reach.reshape(shape + (1,) * (a.ndim - 3)), a, 0).astype(np.float32)
+  fi = f32(rng.uniform(20, 80, shape))
+  dmi = f32(rng.uniform(0.1, 1, shape))
+  jli = f32(rng.uniform(0.1, 1, shape))
+  spec = bundled_spec_path("shadow")
+  meta = {"hand": "shadow", "hand_source": str(spec), "hand_spec": spec.read_text(encoding="utf-8"),
+          "method": "sample", "candidates": 1000, "evaluated": 1000, "model": "projection",
+          "gravity": False, "voxel_size": voxel_size, "dtype": "float32", "seconds": 0.5,
+          "compile_seconds": 0.25, "run_seconds": 0.25}
+  return FtmMap(finger=finger, joint_names=tuple(joints),
+                grid=Grid(origin=np.asarray(origin, np.float64), voxel_size=voxel_size,
+                          shape=tuple(shape)),
+                reachable=reach, q=f32(rng.uniform(0, 0.3, shape + (len(joints),))), fi=fi,
+                dmi=dmi, jli=jli, ftm=(fi * dmi * jli).astype(np.float32),
+                radius=f32(rng.uniform(1, 10, shape)),
+                peak_forces=f32(rng.uniform(10, 90, shape + (9,))),
+                counts=np.where(reach, rng.integers(1, 9, shape), 0).astype(np.int32), r_max=10.0,
+                directions=presets.paper_directions(np.array([0.0, 0.0, -1.0])),
+                weights=np.asarray(PAPER_WEIGHTS, np.float64), metadata=meta)
+
+
+#: The bundled hand's joints of the fingers tiny maps are made of.
+TINY_JOINTS = {"thumb": ("THJ5", "THJ4", "THJ3", "THJ2", "THJ1"),
+               "index": ("FFJ4", "FFJ3", "FFJ2", "FFJ1"),
+               "middle": ("MFJ4", "MFJ3", "MFJ2", "MFJ1")}
+
+
+@pytest.fixture(scope="session")
+def tiny_maps():
+  """``make_tiny_map`` of the thumb, index and middle fingers (no build)."""
+  return {n: make_tiny_map(n, j, seed=k) for k, (n, j) in enumerate(TINY_JOINTS.items())}

@@ -19,6 +19,7 @@ from ftm_jax.grasp import problem as gp
 from ftm_jax.grasp.search import GraspResult
 from ftm_jax.hand.model import Hand
 from ftm_jax.hand.mujoco_c import mj_data_at
+from ftm_jax.io.plots import save_png
 
 COLOURS = {"thumb": "tab:red", "index": "tab:blue", "middle": "tab:green", "ring": "tab:purple",
            "little": "tab:orange"}
@@ -74,14 +75,14 @@ def grasp_figure(hand: Hand, maps: dict, problem: gp.GraspProblem, result: Grasp
     maps: finger name -> map.
     problem: the problem.
     result: a feasible :class:`~ftm_jax.grasp.search.GraspResult`.
-    path: image file to write (PNG).
+    path: image file to write (PNG; ``.png`` appended when missing, written atomically).
     q: optional finger name -> configuration to draw.
     title: figure title.
     max_points: workspace points drawn per finger.
     seed: subsampling seed.
 
   Returns:
-    The path written.
+    The path written (:func:`ftm_jax.io.plots.png_path`).
   """
   import matplotlib
   matplotlib.use("Agg")
@@ -135,8 +136,4 @@ def grasp_figure(hand: Hand, maps: dict, problem: gp.GraspProblem, result: Grasp
     setter(c - half, c + half)
   ax.legend(loc="upper left")
   ax.set_title(title or f"{problem.name}: eq. 32 = {result.objective:.4g} ({result.method})")
-  path = Path(path)
-  path.parent.mkdir(parents=True, exist_ok=True)
-  fig.savefig(path, dpi=120, bbox_inches="tight")
-  plt.close(fig)
-  return path
+  return save_png(fig, path, dpi=120, bbox_inches="tight")

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ftm_jax import files
+from ftm_jax.errors import FtmError
 from ftm_jax.maps.ftm_map import FtmMap
 
 PANELS = (("fi", "FI (eq. 17)", "N"), ("dmi", "DMI (eq. 20)", "-"),
@@ -24,6 +26,75 @@ def _mpl():
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
   return plt
+
+
+def png_path(path) -> Path:
+  """The file a figure saved to ``path`` is written to: ``path`` if it ends in ``.png`` (any case),
+  else ``path`` with ``.png`` appended (``fig`` -> ``fig.png``, ``fig.jpg`` -> ``fig.jpg.png``).
+
+  Args:
+    path: the name given.
+
+  Returns:
+    The PNG path.
+  """
+  path = Path(path)
+  return path if path.suffix.lower() == ".png" else path.with_name(path.name + ".png")
+
+
+def save_png(fig, path, **savefig_kw) -> Path:
+  """Save a matplotlib figure as PNG at :func:`png_path` ``(path)``, atomically (the file appears
+  whole or not at all, :func:`ftm_jax.files.atomic_open`), and close the figure.
+
+  Args:
+    fig: the figure.
+    path: the file name (``.png`` appended when missing).
+    **savefig_kw: passed to ``fig.savefig`` (``dpi``, ``bbox_inches``).
+
+  Returns:
+    The path written.
+
+  Raises:
+    FtmError: the file cannot be written (naming it).
+  """
+  import matplotlib.pyplot as plt
+  path = png_path(path)
+  try:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with files.atomic_open(path, "wb") as fh:
+      fig.savefig(fh, format="png", **savefig_kw)
+  except OSError as e:
+    raise FtmError(f"cannot write the picture: {e.strerror or e}", source=path) from None
+  finally:
+    plt.close(fig)
+  return path
+
+
+def check_slice(m: FtmMap, axis: int | None, index: int | None) -> tuple[int, int]:
+  """The (axis, index) :func:`slice_figure` draws, checked against the map's grid.
+
+  Args:
+    m: the map.
+    axis: 0, 1, 2 or None (:func:`default_slice`'s).
+    index: a layer along the axis, or None (:func:`default_slice`'s).
+
+  Returns:
+    ``(axis, index)``.
+
+  Raises:
+    FtmError: the axis is not 0, 1 or 2, or the index is off the grid (naming the map's finger).
+  """
+  if axis is not None and (isinstance(axis, bool) or axis not in (0, 1, 2)):
+    raise FtmError(f"expected 0 (X), 1 (Y) or 2 (Z), got {axis!r}", finger=m.finger, field="axis")
+  if axis is None or index is None:
+    a0, i0 = default_slice(m)
+    axis = a0 if axis is None else axis
+    index = i0 if index is None else index
+  n = m.shape[axis]
+  if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < n:
+    raise FtmError(f"layer {index!r} is off the grid: along {AXES[axis]} (axis {axis}) the map has "
+                   f"{n} layers, 0 to {n - 1}", finger=m.finger, field="index")
+  return int(axis), int(index)
 
 
 def default_slice(m: FtmMap) -> tuple[int, int]:
@@ -50,13 +121,14 @@ def slice_figure(m: FtmMap, path, *, axis: int | None = None, index: int | None 
     title: figure title.
 
   Returns:
-    The path written.
+    The path written (:func:`png_path`).
+
+  Raises:
+    FtmError: the axis or the layer is off the grid (:func:`check_slice`), or the file cannot be
+      written.
   """
+  axis, index = check_slice(m, axis, index)
   plt = _mpl()
-  if axis is None or index is None:
-    a0, i0 = default_slice(m)
-    axis = a0 if axis is None else axis
-    index = i0 if index is None else index
   plane = [a for a in range(3) if a != axis]
   coord = m.origin[axis] + m.voxel_size * index
   extent = []
@@ -82,11 +154,7 @@ def slice_figure(m: FtmMap, path, *, axis: int | None = None, index: int | None 
     fig.colorbar(im, ax=ax, shrink=0.8, label=f"{unit} (scale clipped at 99th percentile)")
   fig.suptitle(title or f"{m.finger}: slice {AXES[axis]} = {coord * 1000:.1f} mm "
                f"({m.num_reachable} reachable voxels, {m.voxel_size * 1000:g} mm)")
-  path = Path(path)
-  path.parent.mkdir(parents=True, exist_ok=True)
-  fig.savefig(path, dpi=110)
-  plt.close(fig)
-  return path
+  return save_png(fig, path, dpi=110)
 
 
 def hand_figure(maps: dict, path, *, field: str = "ftm", max_points: int = 20000,
@@ -102,7 +170,7 @@ def hand_figure(maps: dict, path, *, field: str = "ftm", max_points: int = 20000
     extra: optional callable ``extra(ax3d)`` drawing more (e.g. an object and contacts).
 
   Returns:
-    The path written.
+    The path written (:func:`png_path`).
   """
   plt = _mpl()
   fig = plt.figure(figsize=(9, 7), constrained_layout=True)
@@ -144,8 +212,4 @@ def hand_figure(maps: dict, path, *, field: str = "ftm", max_points: int = 20000
     fig.colorbar(sc, ax=ax, shrink=0.6, extend="max",
                  label=f"{field.upper()} ({unit}; scale clipped at the 99th percentile)")
   ax.set_title(title or f"{field.upper()} over every finger's workspace (hand frame)")
-  path = Path(path)
-  path.parent.mkdir(parents=True, exist_ok=True)
-  fig.savefig(path, dpi=110)
-  plt.close(fig)
-  return path
+  return save_png(fig, path, dpi=110)

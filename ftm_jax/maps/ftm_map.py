@@ -11,6 +11,7 @@ File format: one ``.npz`` holding the arrays and a ``metadata`` entry, a JSON st
 from __future__ import annotations
 
 import json
+import struct
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -19,9 +20,11 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
+from ftm_jax import files
 from ftm_jax.errors import FtmError
 from ftm_jax.maps import pose as pose_mod
 from ftm_jax.maps.grid import Grid, trilinear
+from ftm_jax.metrics.force import MODELS
 
 SCHEMA = 1
 ARRAYS = ("reachable", "q", "fi", "dmi", "jli", "ftm", "radius", "peak_forces", "counts")
@@ -157,12 +160,21 @@ class FtmMap:
   def save(self, path, *, overwrite: bool = False) -> Path:
     """Write the map to ``path`` (``.npz``). Refuses to overwrite an existing file unless asked.
 
+    The file appears whole or not at all (:func:`ftm_jax.files.atomic_open`): an interrupted or
+    failed save leaves no partial file and an existing one untouched.
+
+    Args:
+      path: the file; ``.npz`` is appended when it has another suffix or none.
+      overwrite: replace an existing file.
+
     Returns:
       The path written.
+
+    Raises:
+      FtmError: the file exists (and not ``overwrite``), a value is not finite, or it cannot be
+        written (naming the file).
     """
-    path = Path(path)
-    if path.suffix != ".npz":
-      path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+    path = npz_path(path)
     if path.exists() and not overwrite:
       raise FtmError("file exists; pass overwrite=True (CLI: --force) to replace it", source=path)
     for name in ARRAYS:
@@ -172,50 +184,180 @@ class FtmMap:
     meta.update(schema=SCHEMA, finger=self.finger, joint_names=list(self.joint_names),
                 origin=[float(x) for x in self.origin], voxel_size=float(self.voxel_size),
                 shape=list(self.shape), r_max=float(self.r_max), units=UNITS)
-    path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {name: np.asarray(getattr(self, name)) for name in ARRAYS}
     arrays["directions"] = np.asarray(self.directions)
     arrays["weights"] = np.asarray(self.weights)
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "wb") as fh:
-      np.savez_compressed(fh, metadata=np.asarray(json.dumps(meta)), **arrays)
-    tmp.replace(path)
+    try:
+      path.parent.mkdir(parents=True, exist_ok=True)
+      with files.atomic_open(path, "wb", overwrite=overwrite) as fh:
+        np.savez_compressed(fh, metadata=np.asarray(json.dumps(meta)), **arrays)
+    except FileExistsError:
+      raise FtmError("file exists; pass overwrite=True (CLI: --force) to replace it",
+                     source=path) from None
+    except OSError as e:
+      raise FtmError(f"cannot write the map: {e.strerror or e}", source=path) from None
     return path
+
+
+def npz_path(path) -> Path:
+  """The file :meth:`FtmMap.save` writes for ``path``: ``path`` itself if it ends in ``.npz``, else
+  ``path`` with ``.npz`` appended.
+
+  Args:
+    path: a file name.
+
+  Returns:
+    The ``.npz`` path.
+  """
+  path = Path(path)
+  return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+
+
+#: The first bytes of every zip archive (an .npz is one) that holds at least one member.
+ZIP_MAGIC = b"PK\x03\x04"
+#: Errors that reading a damaged zip / npy stream raises, in zipfile, zlib and numpy's npy reader.
+_READ_ERRORS = (zipfile.BadZipFile, zlib.error, OSError, ValueError, EOFError, KeyError,
+                struct.error, UnicodeDecodeError, NotImplementedError, OverflowError, MemoryError)
+#: Metadata fields of a map and the types they must have (those the loader or its users read).
+_META_TYPES = {"finger": str, "joint_names": list, "origin": list, "voxel_size": (int, float),
+               "shape": list, "r_max": (int, float)}
+_META_OPTIONAL = {"hand": str, "hand_source": str, "hand_spec": str, "method": str, "model": str,
+                  "gravity": bool, "candidates": int, "evaluated": int, "dtype": str,
+                  "seconds": (int, float), "compile_seconds": (int, float),
+                  "run_seconds": (int, float)}
+
+
+def _bad(path, what, fld=None):
+  return FtmError(what, source=path, field=fld)
+
+
+def _check_meta(meta, path) -> None:
+  """The metadata's types and values, so that nothing built from them fails later."""
+  if not isinstance(meta, dict):
+    raise _bad(path, f"damaged metadata: expected a JSON object, got {type(meta).__name__}",
+               "metadata")
+  schema = meta.get("schema")
+  if schema != SCHEMA or isinstance(schema, bool):
+    raise _bad(path, f"map schema {schema!r} is not supported (this ftm_jax reads schema {SCHEMA})",
+               "schema")
+  for key, types in list(_META_TYPES.items()) + list(_META_OPTIONAL.items()):
+    if key not in meta:
+      if key in _META_TYPES:
+        raise _bad(path, "damaged metadata: missing", key)
+      continue
+    v = meta[key]
+    wrong = not isinstance(v, types) or (isinstance(v, bool) and types is not bool)
+    if wrong:
+      raise _bad(path, f"damaged metadata: expected {getattr(types, '__name__', 'a number')}, got "
+                 f"{v!r}", key)
+  names = meta["joint_names"]
+  if not names or not all(isinstance(n, str) for n in names):
+    raise _bad(path, f"damaged metadata: expected joint names, got {names!r}", "joint_names")
+  num = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
+  if len(meta["origin"]) != 3 or not all(num(x) and np.isfinite(x) for x in meta["origin"]):
+    raise _bad(path, f"damaged metadata: expected 3 finite numbers, got {meta['origin']!r}",
+               "origin")
+  if not 0 < meta["voxel_size"] < np.inf:
+    raise _bad(path, f"damaged metadata: expected a positive voxel size, got "
+               f"{meta['voxel_size']!r}", "voxel_size")
+  shape = meta["shape"]
+  if (len(shape) != 3 or not all(isinstance(n, int) and not isinstance(n, bool) and n > 0
+                                 for n in shape)):
+    raise _bad(path, f"damaged metadata: expected 3 positive whole numbers, got {shape!r}", "shape")
+  if not 0 <= meta["r_max"] < np.inf:
+    raise _bad(path, f"damaged metadata: expected a finite R_max >= 0, got {meta['r_max']!r}",
+               "r_max")
+  if meta.get("model", MODELS[0]) not in MODELS:
+    raise _bad(path, f"damaged metadata: expected one of {MODELS}, got {meta['model']!r}", "model")
+
+
+def _check_arrays(data, meta, path) -> None:
+  """Every array present, of the grid's shape, of a numeric (or bool) dtype, finite."""
+  missing = [k for k in ARRAYS + ("directions", "weights") if k not in data]
+  if missing:
+    raise _bad(path, f"missing arrays {missing}", missing[0])
+  shape = tuple(meta["shape"])
+  weights, directions = data["weights"], data["directions"]
+  if weights.ndim != 1 or weights.shape[0] < 1:
+    raise _bad(path, f"expected one weight per direction, got an array of shape {weights.shape}",
+               "weights")
+  r, m = weights.shape[0], len(meta["joint_names"])
+  want = {k: shape for k in ARRAYS}
+  want.update(q=shape + (m,), peak_forces=shape + (r,), directions=(r, 3), weights=(r,))
+  for k in ("weights", "directions") + ARRAYS:
+    a = data[k]
+    if a.shape[:3] != shape and k in ARRAYS:
+      raise _bad(path, f"array shape {a.shape} does not match the grid {shape}", k)
+    if a.shape != want[k]:
+      raise _bad(path, f"array shape {a.shape}, expected {want[k]}", k)
+    kind = "b" if k == "reachable" else ("iu" if k == "counts" else "fiu")
+    if a.dtype.kind not in kind:
+      raise _bad(path, f"array of type {a.dtype}, expected "
+                 f"{'bool' if k == 'reachable' else 'integers' if k == 'counts' else 'numbers'}", k)
+    if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+      raise _bad(path, "array holds non-finite values", k)
 
 
 def load_map(path) -> FtmMap:
   """Read a map written by :meth:`FtmMap.save`.
 
+  Everything is checked before a map is returned: the file is an .npz archive, its metadata a JSON
+  object of the known fields and types, and every array is present with the grid's shape, a numeric
+  dtype and finite values. Anything else is an error.
+
+  Args:
+    path: the ``.npz`` file.
+
+  Returns:
+    The :class:`FtmMap`.
+
   Raises:
-    FtmError: for a missing or damaged file, a file of another schema, or missing/inconsistent
-      arrays, naming the file and the field.
+    FtmError: for a missing file, a directory, a file that is not an ftm_jax map, a damaged file, a
+      file of another schema, or missing/inconsistent arrays, naming the file and the field.
   """
   path = Path(path)
+  if path.is_dir():
+    raise FtmError("is a directory; expected a map file (.npz)", source=path)
   if not path.is_file():
     raise FtmError("map file not found", source=path)
   try:
+    with open(path, "rb") as fh:
+      head = fh.read(len(ZIP_MAGIC))
+  except OSError as e:
+    raise FtmError(f"cannot read: {e.strerror or e}", source=path) from None
+  if head != ZIP_MAGIC:
+    raise FtmError("not an ftm_jax map (.npz) file" + (": the file is empty" if not head else ""),
+                   source=path)
+  try:
     with np.load(path, allow_pickle=False) as z:
-      data = {k: z[k] for k in z.files}
-  except (zipfile.BadZipFile, zlib.error, OSError, ValueError, EOFError) as e:
-    raise FtmError(f"not a readable ftm_jax map (damaged or not an .npz file): {e}",
-                   source=path) from None
+      if not hasattr(z, "files"):
+        raise FtmError("not an ftm_jax map (.npz) file", source=path)
+      data = {}
+      for k in z.files:
+        try:
+          data[k] = z[k]
+        except ValueError as e:
+          if "allow_pickle" in str(e):  # numpy's hint; an ftm_jax map never holds objects
+            raise FtmError(f"not an ftm_jax map: member {k!r} holds Python objects", source=path,
+                           field=k) from None
+          raise
+  except FtmError:
+    raise
+  except _READ_ERRORS as e:
+    raise FtmError(f"damaged ftm_jax map (.npz) file: {e}", source=path) from None
   if "metadata" not in data:
     raise FtmError("not an ftm_jax map: no metadata", source=path, field="metadata")
+  md = data["metadata"]
+  if md.dtype.kind != "U" or md.shape != ():
+    raise FtmError(f"damaged metadata: expected a JSON string, got an array of {md.dtype} "
+                   f"{md.shape}", source=path, field="metadata")
   try:
-    meta = json.loads(str(data["metadata"]))
-  except json.JSONDecodeError as e:
+    meta = json.loads(str(md))
+  except (json.JSONDecodeError, RecursionError) as e:
     raise FtmError(f"damaged metadata: {e}", source=path, field="metadata") from None
-  if meta.get("schema") != SCHEMA:
-    raise FtmError(f"map schema {meta.get('schema')!r} is not supported (this ftm_jax reads schema "
-                   f"{SCHEMA})", source=path, field="schema")
-  missing = [k for k in ARRAYS + ("directions", "weights") if k not in data]
-  if missing:
-    raise FtmError(f"missing arrays {missing}", source=path, field=missing[0])
+  _check_meta(meta, path)
+  _check_arrays(data, meta, path)
   shape = tuple(meta["shape"])
-  for k in ARRAYS:
-    if data[k].shape[:3] != shape:
-      raise FtmError(f"array shape {data[k].shape} does not match the grid {shape}", source=path,
-                     field=k)
   # voxel_size stays: build_map records it in the metadata too (a round trip keeps the metadata)
   meta_out = {k: v for k, v in meta.items()
               if k not in ("schema", "finger", "joint_names", "origin", "shape", "r_max")}
@@ -228,14 +370,45 @@ def load_map(path) -> FtmMap:
 
 
 def save_maps(maps: dict, directory, *, overwrite: bool = False) -> list[Path]:
-  """Save several maps as ``directory/<finger>.npz``."""
+  """Save several maps as ``directory/<finger>.npz``.
+
+  Args:
+    maps: finger name -> map.
+    directory: the directory (created if needed).
+    overwrite: replace existing files.
+
+  Returns:
+    The paths written.
+  """
   return [m.save(Path(directory) / f"{name}.npz", overwrite=overwrite) for name, m in maps.items()]
 
 
 def load_maps(directory) -> dict:
-  """Load every ``*.npz`` map in a directory, by finger name."""
-  paths = sorted(Path(directory).glob("*.npz"))
+  """Load every ``*.npz`` map in a directory, by finger name.
+
+  Args:
+    directory: the directory.
+
+  Returns:
+    finger name -> :class:`FtmMap`.
+
+  Raises:
+    FtmError: the directory is missing or holds no map, a file is not a map, or two files hold maps
+      of the same finger.
+  """
+  directory = Path(directory)
+  if not directory.exists():
+    raise FtmError("directory of maps not found", source=directory)
+  if not directory.is_dir():
+    raise FtmError("is a file; expected a directory of maps (.npz)", source=directory)
+  paths = sorted(p for p in directory.glob("*.npz"))
   if not paths:
     raise FtmError("no .npz maps in directory", source=directory)
-  maps = [load_map(p) for p in paths]
-  return {m.finger: m for m in maps}
+  maps, where = {}, {}
+  for p in paths:
+    m = load_map(p)
+    if m.finger in maps:
+      raise FtmError(f"two maps of finger {m.finger!r}: {where[m.finger].name} and {p.name}; keep "
+                     "one per finger", source=directory, finger=m.finger)
+    maps[m.finger], where[m.finger] = m, p
+  return maps

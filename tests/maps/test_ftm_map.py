@@ -145,10 +145,63 @@ def test_load_damaged_file(saved):
 
 
 def test_load_text_file_named_npz(tmp_path):
+  """A text file is "not an ftm_jax map (.npz) file", never numpy's hint to pass allow_pickle
+  (which a user should not follow); so is an empty file."""
   p = tmp_path / "notes.npz"
   p.write_text("this is not a map\n")
   err = _load_error(p)
-  assert "not a readable" in str(err)
+  assert "not an ftm_jax map (.npz) file" in str(err) and "pickle" not in str(err)
+  p.write_bytes(b"")
+  err = _load_error(p)
+  assert "not an ftm_jax map (.npz) file" in str(err) and "empty" in str(err)
+
+
+def test_load_a_directory(tmp_path):
+  """A directory where a map file is expected says so (it exists: not "not found")."""
+  err = _load_error(tmp_path)
+  assert "is a directory" in str(err) and "map file" in str(err) and "not found" not in str(err)
+
+
+def test_load_npz_of_python_objects(tmp_path):
+  """An .npz holding a pickled object array: not a map, and no numpy hint to allow pickles."""
+  p = tmp_path / "objects.npz"
+  np.savez(p, metadata=np.asarray(json.dumps({"schema": SCHEMA})), fi=np.array([{}], dtype=object))
+  err = _load_error(p)
+  assert "not an ftm_jax map" in str(err) and "allow_pickle" not in str(err)
+
+
+@pytest.mark.parametrize("key, value", [("shape", [4, 3]), ("shape", [4, 3, 2.5]),
+                                        ("shape", "432"), ("voxel_size", -0.004),
+                                        ("voxel_size", True), ("origin", [0, 0]),
+                                        ("finger", 5), ("joint_names", []), ("r_max", "big"),
+                                        ("hand_spec", 3), ("model", "elastic"),
+                                        ("gravity", "no")])
+def test_load_metadata_of_the_wrong_type(saved, key, value):
+  """Metadata fields of the wrong type or value are errors naming the field (they used to raise
+  TypeError / ValueError in the loader or later, in pose lookup and plotting)."""
+  _rewrite(saved, meta={key: value})
+  assert _load_error(saved).field == key
+
+
+@pytest.mark.parametrize("name, array", [("q", np.zeros((3, 3, 3))), ("reachable", None),
+                                         ("counts", None), ("weights", np.ones((3, 3))),
+                                         ("directions", np.ones((9, 2))), ("fi", None)])
+def test_load_arrays_of_the_wrong_kind(index, saved, name, array):
+  """Arrays of the wrong shape, dtype or with NaN are errors naming the array."""
+  if array is None:  # the right shape, the wrong content
+    a = np.asarray(getattr(index, name))
+    array = {"reachable": a.astype(np.float32), "counts": a.astype(np.float32) + 0.5,
+             "fi": np.full(a.shape, np.nan, np.float32)}[name]
+  _rewrite(saved, replace={name: array})
+  assert _load_error(saved).field == name
+
+
+def test_load_maps_refuses_two_maps_of_one_finger(index, tmp_path):
+  index.save(tmp_path / "a.npz")
+  index.save(tmp_path / "b.npz")
+  with pytest.raises(FtmError, match="two maps of finger 'index'") as e:
+    load_maps(tmp_path)
+  assert "a.npz" in str(e.value) and "b.npz" in str(e.value)
 
 
 def _rewrite(path, *, meta=None, drop=(), replace=None):
@@ -194,8 +247,13 @@ def test_save_maps_load_maps(small_maps, tmp_path):
   assert set(back) == set(small_maps)
   for n in small_maps:
     assert_same_map(small_maps[n], back[n])
+  with pytest.raises(FtmError, match="directory of maps not found"):
+    load_maps(tmp_path / "nowhere")
+  (tmp_path / "empty").mkdir()
   with pytest.raises(FtmError, match="no .npz"):
     load_maps(tmp_path / "empty")
+  with pytest.raises(FtmError, match="expected a directory"):
+    load_maps(paths[0])
 
 
 # --- queries --------------------------------------------------------------------------------------
