@@ -14,9 +14,11 @@ class FtmError(ValueError):
     source: the file (or object) the value came from, or None.
     finger: the finger it concerns, or None.
     field: the field name, or None.
+    message: what is wrong, without the file / finger / field prefix.
   """
 
   def __init__(self, message: str, *, source=None, finger=None, field=None):
+    self.message = message
     self.source = None if source is None else str(source)
     self.finger = finger
     self.field = field

@@ -19,6 +19,7 @@ import numpy as np
 from ftm_jax import cache
 from ftm_jax.errors import FtmError
 from ftm_jax.hand.chain import FingerChain, HandFrame
+from ftm_jax.hand.mjcf_assets import check_mesh_files
 from ftm_jax.hand.mjx_import import mjx
 from ftm_jax.hand.spec_file import FingerEntry, HandSpecFile, read_spec
 from ftm_jax.metrics.spec import FingerSpec
@@ -214,6 +215,28 @@ def _actuator_torque_limits(m, joint_ids, path, finger):
   return lo, hi
 
 
+#: FingerSpec's words for tendon limits -> a torque-driven finger's (the fields the user wrote).
+_TORQUE_WORDS = (("f_min", "torque_min"), ("f_max", "torque_max"), ("every tendon", "every joint"),
+                 ("per tendon", "per joint"), ("tendon forces", "joint torques"),
+                 ("tendon", "joint"))
+
+
+def _in_torque_words(e: FtmError, entry: FingerEntry) -> FtmError:
+  """FingerSpec's error about f_min / f_max, reworded for a torque-driven finger: its limits are the
+  spec's ``torque_min`` / ``torque_max`` (or, with ``torque_from = "actuators"``, the MJCF
+  actuators'), one per joint, and it has no tendons."""
+  fld, words = e.field, e.message
+  if fld in ("f_min", "f_max"):
+    if entry.torque_from == "actuators":
+      fld = "torque_from"
+      words = f"the actuators' torque limits (forcerange x gear): {words}"
+    else:
+      fld = "torque_min" if fld == "f_min" else "torque_max"
+  for old, new in _TORQUE_WORDS:
+    words = words.replace(old, new)
+  return FtmError(words, source=e.source, finger=e.finger, field=fld)
+
+
 def _build_finger(m, entry: FingerEntry, path) -> Finger:
   name = entry.name
   jids = []
@@ -271,22 +294,55 @@ def _build_finger(m, entry: FingerEntry, path) -> Finger:
   f_min, f_max = entry.f_min, entry.f_max
   if entry.actuation == "torque" and entry.torque_from == "actuators":
     f_min, f_max = _actuator_torque_limits(m, jids, path, name)
-  spec = FingerSpec(entry.coupling, f_min, f_max, entry.fmv, entry.directions, entry.weights,
-                    q_min, q_max, actuation=entry.actuation, name=name, source=path,
-                    constraints=getattr(entry, "constraints", None))
+  try:
+    spec = FingerSpec(entry.coupling, f_min, f_max, entry.fmv, entry.directions, entry.weights,
+                      q_min, q_max, actuation=entry.actuation, name=name, source=path,
+                      constraints=getattr(entry, "constraints", None))
+  except FtmError as e:
+    if entry.actuation != "torque":
+      raise
+    raise _in_torque_words(e, entry) from None
   chain = FingerChain(name=name, qpos_adr=tuple(int(m.jnt_qposadr[j]) for j in jids),
                       dof_adr=tuple(int(m.jnt_dofadr[j]) for j in jids), tip_body=int(tip_body),
                       tip_offset=tuple(float(x) for x in np.asarray(tip_offset, np.float64)))
   return Finger(name=name, joint_names=entry.joints, spec=spec, chain=chain)
 
 
-def hand_from_spec(spec: HandSpecFile) -> Hand:
-  """Compile a parsed spec's MJCF and build the :class:`Hand`."""
+def compile_mjcf(mjcf, spec_path=None) -> mujoco.MjModel:
+  """Compile an MJCF file with MuJoCo, after checking its mesh files (:mod:`.mjcf_assets`).
+
+  Args:
+    mjcf: the MJCF file.
+    spec_path: the spec that names it (errors from MuJoCo name the spec and its ``mjcf`` field).
+
+  Returns:
+    The compiled model.
+
+  Raises:
+    FtmError: a mesh file missing or a Git LFS pointer (naming the MJCF, the mesh and the file), or
+      MuJoCo's own message.
+  """
+  check_mesh_files(mjcf)
   try:
-    m = mujoco.MjModel.from_xml_path(str(spec.mjcf))
+    return mujoco.MjModel.from_xml_path(str(mjcf))
   except Exception as e:  # mujoco raises ValueError with the parser's message
-    raise FtmError(f"MuJoCo cannot load the MJCF {spec.mjcf}: {e}", source=spec.path,
+    raise FtmError(f"MuJoCo cannot load the MJCF {mjcf}: {e}", source=spec_path or mjcf,
                    field="mjcf") from None
+
+
+def hand_from_spec(spec: HandSpecFile) -> Hand:
+  """Compile a parsed spec's MJCF and build the :class:`Hand`.
+
+  Args:
+    spec: the parsed spec (:func:`~ftm_jax.hand.spec_file.read_spec`).
+
+  Returns:
+    The :class:`Hand`.
+
+  Raises:
+    FtmError: naming the file, the finger and the field for any problem with the spec or MJCF.
+  """
+  m = compile_mjcf(spec.mjcf, spec.path)
   fingers = {name: _build_finger(m, entry, spec.path) for name, entry in spec.fingers.items()}
   seen = {}
   for f in fingers.values():
@@ -326,4 +382,23 @@ def load_hand(name_or_path="shadow") -> Hand:
   key = str(name_or_path)
   if key in BUNDLED:
     return hand_from_spec(read_spec(bundled_spec_path(key)))
-  return hand_from_spec(read_spec(Path(name_or_path)))
+  path = Path(name_or_path)
+  if not path.exists():
+    raise FtmError(hand_not_found(key), source=path)
+  return hand_from_spec(read_spec(path))
+
+
+def hand_not_found(name_or_path: str) -> str:
+  """What :func:`load_hand` says of a name that is neither a bundled hand nor an existing file.
+
+  Args:
+    name_or_path: what was given.
+
+  Returns:
+    The message: a bare name is "not a bundled hand (bundled: [...]) and not a file"; a path (a
+    directory part or a ``.toml`` suffix) is "hand spec file not found", with the bundled names.
+  """
+  p = Path(name_or_path)
+  if len(p.parts) <= 1 and not p.suffix:
+    return f"not a bundled hand (bundled: {sorted(BUNDLED)}) and not a file"
+  return f"hand spec file not found (and not a bundled hand name; bundled: {sorted(BUNDLED)})"

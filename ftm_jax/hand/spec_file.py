@@ -34,6 +34,11 @@ Format (``schema = 1``)::
     actuation = "tendon"                        # or "torque": then no coupling, and
     # torque_min = [...], torque_max = [...]    # N m per joint, or torque_from = "actuators"
 
+Every numeric value must be a TOML number (``0.5``, not ``"0.5"``; ``true`` is not 1), finite, and
+every table holds only the keys above; anything else is an :class:`~ftm_jax.errors.FtmError` naming
+the file, the finger and the field as written (``torque_max`` for a torque-driven finger, never the
+``f_max`` it becomes inside).
+
 References:
   Li et al. 2024, eqs. 25-31 (the presets).
 """
@@ -57,6 +62,12 @@ FINGER_KEYS = {
     "q_min", "q_max", "actuation", "torque_min", "torque_max", "torque_from", "constraints",
 }
 TOP_KEYS = {"schema", "name", "mjcf", "frame", "defaults", "fingers", "description"}
+TIP_KEYS = {"site", "body", "offset"}
+#: Most directions a { rings, azimuths } table may ask for. Building the set is a Python loop and
+#: every metric's cost and every map's peak-force array grow linearly in r; the paper uses 9 and the
+#: family's documented examples reach 65, so 4096 (64x that) only stops a typo (rings = 10000) from
+#: building a set that takes minutes and gigabytes per map.
+MAX_DIRECTIONS = 1 << 12
 
 
 @dataclass(frozen=True)
@@ -97,11 +108,36 @@ def _err(msg, path, finger=None, fld=None):
   return FtmError(msg, source=path, finger=finger, field=fld)
 
 
+def _is_number(v) -> bool:
+  """An int or float as TOML gives them (a bool is not a number here, nor is a string of digits)."""
+  return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_numbers(value, path, finger, fld):
+  """Reject anything but a number or (nested, rectangular) lists of numbers, naming it."""
+  def walk(v, depth):
+    if _is_number(v):
+      return ()
+    if isinstance(v, np.ndarray) and v.dtype.kind in "iuf":  # a preset (C4, C5)
+      return v.shape
+    if isinstance(v, (list, tuple)):
+      if depth > 2:
+        raise _err(f"expected numbers or lists of numbers, got lists nested {depth + 1} deep: "
+                   f"{value!r}", path, finger, fld)
+      shapes = {walk(x, depth + 1) for x in v}
+      if len(shapes) > 1:
+        raise _err(f"expected rows of equal length, got {value!r}", path, finger, fld)
+      return (len(v),) + (shapes.pop() if shapes else ())
+    kind = {bool: "a boolean", str: "a string", dict: "a table"}.get(type(v), type(v).__name__)
+    raise _err(f"expected numbers, got {kind} {v!r}" + (" (write numbers without quotes)"
+                                                       if isinstance(v, str) else ""),
+               path, finger, fld)
+  walk(value, 0)
+
+
 def _array(value, path, finger, fld, shape=None, ndim=None):
-  try:
-    arr = np.asarray(value, dtype=np.float64)
-  except (TypeError, ValueError):
-    raise _err(f"expected numbers, got {value!r}", path, finger, fld) from None
+  _check_numbers(value, path, finger, fld)
+  arr = np.asarray(value, dtype=np.float64)
   if ndim is not None and arr.ndim != ndim:
     raise _err(f"expected a {'list' if ndim == 1 else 'matrix (list of rows)'}, got {value!r}", path,
                finger, fld)
@@ -110,6 +146,27 @@ def _array(value, path, finger, fld, shape=None, ndim=None):
   if not np.all(np.isfinite(arr)):
     raise _err("expected finite numbers", path, finger, fld)
   return arr
+
+
+def _limits(value, path, finger, fld):
+  """Force limits: a finite number or a list (one per tendon; the count is checked later)."""
+  arr = _array(value, path, finger, fld)
+  if arr.ndim > 1:
+    raise _err(f"expected a number or a list (one per tendon), got {value!r}", path, finger, fld)
+  return arr if arr.ndim else float(arr)
+
+
+def _string(value, path, finger, fld):
+  if not isinstance(value, str):
+    raise _err(f"expected a string, got {value!r}", path, finger, fld)
+  return value
+
+
+def _count(table, key, default, path, finger, fld):
+  v = table.get(key, default)
+  if not (isinstance(v, int) and not isinstance(v, bool)) or v < 1:
+    raise _err(f"'{key}' must be a whole number >= 1, got {v!r}", path, finger, fld)
+  return v
 
 
 def _rotation(value, path):
@@ -131,7 +188,12 @@ def _directions(value, fmv, path, finger):
     if unknown or "rings" not in value:
       raise _err("expected a table with 'rings' (and optional 'azimuths')", path, finger,
                  "directions")
-    d, w = hemisphere_directions(fmv, int(value["rings"]), int(value.get("azimuths", 4)))
+    rings = _count(value, "rings", None, path, finger, "directions")
+    azimuths = _count(value, "azimuths", 4, path, finger, "directions")
+    if 1 + rings * azimuths > MAX_DIRECTIONS:
+      raise _err(f"{rings} rings x {azimuths} azimuths give {1 + rings * azimuths} directions, "
+                 f"more than {MAX_DIRECTIONS}", path, finger, "directions")
+    d, w = hemisphere_directions(fmv, rings, azimuths)
     return d, w
   return _array(value, path, finger, "directions", ndim=2), None
 
@@ -152,6 +214,22 @@ def _constraints(value, n, path, finger):
   return a, b
 
 
+def _check_torque_limits(lo, hi, joints, path, finger):
+  """Joint torque limits, in the user's words: ``torque_min < 0 < torque_max`` at every joint (zero
+  torque strictly inside the box, so the finger can hold itself; hence also min < max)."""
+  for k, j in enumerate(joints):
+    if not lo[k] < hi[k]:
+      raise _err(f"torque_min must be < torque_max at every joint; joint {j!r} has {lo[k]:g} >= "
+                 f"{hi[k]:g}", path, finger, "torque_max")
+  for key, vals, ok, side in (("torque_min", lo, lo < 0, "below"), ("torque_max", hi, hi > 0,
+                                                                    "above")):
+    if not ok.all():
+      k = int(np.argmin(ok))
+      raise _err(f"must be {side} 0 N m at every joint (zero torque inside the limits: the finger "
+                 f"must be able to hold itself); joint {joints[k]!r} has {vals[k]:g}", path, finger,
+                 key)
+
+
 def _finger(name, table, defaults, path) -> FingerEntry:
   if not isinstance(table, dict):
     raise _err("expected a table", path, name)
@@ -168,9 +246,10 @@ def _finger(name, table, defaults, path) -> FingerEntry:
       or not all(isinstance(j, str) for j in joints)):
     raise _err(f"expected a non-empty list of joint names, got {joints!r}", path, name, "joints")
   tip = merged["tip"]
-  if not isinstance(tip, dict) or (("site" in tip) == ("body" in tip)):
-    raise _err("expected { site = \"...\" } or { body = \"...\", offset = [x, y, z] }", path, name,
-               "tip")
+  if (not isinstance(tip, dict) or (("site" in tip) == ("body" in tip)) or set(tip) - TIP_KEYS
+      or not isinstance(tip.get("site", tip.get("body")), str)):
+    raise _err("expected { site = \"...\" } or { body = \"...\", offset = [x, y, z] }, got "
+               f"{tip!r}", path, name, "tip")
   offset = _array(tip.get("offset", [0.0, 0.0, 0.0]), path, name, "tip.offset", shape=(3,))
   fmv = _array(merged["fmv"], path, name, "fmv", shape=(3,))
   norm = np.linalg.norm(fmv)
@@ -197,13 +276,15 @@ def _finger(name, table, defaults, path) -> FingerEntry:
       raise _err(f"has {c.shape[0]} rows but the finger has {m} joints (one row per joint)", path,
                  name, "coupling")
     moment_arm = merged.get("moment_arm", 1.0)
-    if not isinstance(moment_arm, (int, float)) or moment_arm <= 0:
+    if not _is_number(moment_arm) or not 0 < moment_arm < np.inf:
       raise _err(f"expected a positive number (metres), got {moment_arm!r}", path, name,
                  "moment_arm")
     coupling = float(moment_arm) * c
     for key, val in (("f_min", f_min), ("f_max", f_max)):
       if val is None:
         raise _err("is required for a tendon-driven finger", path, name, key)
+    f_min = _limits(f_min, path, name, "f_min")
+    f_max = _limits(f_max, path, name, "f_max")
   else:
     torque_from = merged.get("torque_from")
     if torque_from is not None and torque_from != "actuators":
@@ -215,6 +296,7 @@ def _finger(name, table, defaults, path) -> FingerEntry:
                      path, name, key)
       f_min = _array(merged["torque_min"], path, name, "torque_min", shape=(m,))
       f_max = _array(merged["torque_max"], path, name, "torque_max", shape=(m,))
+      _check_torque_limits(f_min, f_max, joints, path, name)
     coupling = np.eye(m)
   d, w_default = _directions(merged.get("directions", "paper"), fmv, path, name)
   if "weights" in merged:
@@ -237,11 +319,19 @@ def _finger(name, table, defaults, path) -> FingerEntry:
 def read_spec(path) -> HandSpecFile:
   """Parse and check a hand spec file (everything that can be checked without the MJCF).
 
+  Args:
+    path: the TOML file.
+
+  Returns:
+    The parsed :class:`HandSpecFile`.
+
   Raises:
     FtmError: naming the file, the finger and the field, for a missing or malformed file, an
       unknown key, a missing field or a value of the wrong type or shape.
   """
   path = Path(path)
+  if path.is_dir():
+    raise _err("is a directory; expected a hand spec file (.toml)", path)
   if not path.is_file():
     raise _err("hand spec file not found", path)
   try:
@@ -250,22 +340,53 @@ def read_spec(path) -> HandSpecFile:
     raise _err(f"malformed TOML: {e}", path) from None
   except UnicodeDecodeError:
     raise _err("not a text (UTF-8) file", path) from None
+  except OSError as e:
+    raise _err(f"cannot read: {e.strerror or e}", path) from None
+  return parse_spec(raw, path)
+
+
+def parse_spec(raw: dict, path) -> HandSpecFile:
+  """Check a spec already read from TOML (:func:`read_spec` without the file reading).
+
+  Args:
+    raw: the TOML document as a dict.
+    path: the file it came from (errors name it; ``mjcf`` is relative to its directory).
+
+  Returns:
+    The parsed :class:`HandSpecFile`.
+
+  Raises:
+    FtmError: naming the file, the finger and the field, as :func:`read_spec`.
+  """
+  path = Path(path)
+  if not isinstance(raw, dict):
+    raise _err(f"expected a TOML document (a table), got {type(raw).__name__}", path)
   unknown = set(raw) - TOP_KEYS
   if unknown:
     raise _err(f"unknown top-level key(s) {sorted(unknown)}; expected some of {sorted(TOP_KEYS)}",
                path)
   schema = raw.get("schema", SCHEMA)
-  if schema != SCHEMA:
+  if schema != SCHEMA or isinstance(schema, bool):
     raise _err(f"schema {schema!r} is not supported (this ftm_jax reads schema {SCHEMA})", path,
                fld="schema")
+  for key in ("name", "description"):
+    if key in raw:
+      _string(raw[key], path, None, key)
   if "mjcf" not in raw or not isinstance(raw["mjcf"], str):
     raise _err("is required: the MJCF file, relative to the spec", path, fld="mjcf")
-  mjcf = (path.parent / raw["mjcf"]).resolve()
-  if not mjcf.is_file():
-    raise _err(f"MJCF file not found: {mjcf}", path, fld="mjcf")
+  try:
+    mjcf = (path.parent / raw["mjcf"]).resolve()
+    found = mjcf.is_file()
+  except (OSError, ValueError) as e:  # a name the OS rejects (an embedded NUL, too long)
+    raise _err(f"not a usable file name {raw['mjcf']!r}: {e}", path, fld="mjcf") from None
+  if not found:
+    what = "is a directory, not an MJCF file" if mjcf.is_dir() else "file not found"
+    raise _err(f"MJCF {what}: {mjcf}", path, fld="mjcf")
   frame = raw.get("frame", {})
   if not isinstance(frame, dict) or set(frame) - {"body", "rotation", "origin"}:
     raise _err("expected a table with optional keys body, rotation, origin", path, fld="frame")
+  if "body" in frame:
+    _string(frame["body"], path, None, "frame.body")
   rot = _rotation(frame["rotation"], path) if "rotation" in frame else np.eye(3)
   origin = (_array(frame["origin"], path, None, "frame.origin", shape=(3,))
             if "origin" in frame else np.zeros(3))

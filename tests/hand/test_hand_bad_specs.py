@@ -8,9 +8,11 @@ pointing at the bundled assets/mjcf/shadow_hand.xml by absolute path. The bad fi
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import ftm_jax
@@ -246,3 +248,112 @@ def test_finger_spec_rejects_q_min_not_below_q_max(tmp_path):
   with pytest.raises(ftm_jax.FtmError) as e:
     load_hand(p)
   check(e, p, "index", "q_max")
+
+
+# --- numbers as the user wrote them, torque-driven fingers, names -------------------------------
+
+@pytest.mark.parametrize("key, value, field", [
+    ("f_max", '"100.0"', "f_max"),
+    ("f_min", "[0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, \"0.5\"]", "f_min"),
+    ("fmv", '[0, 0, "-1"]', "fmv"), ("fmv", "[0, 0, true]", "fmv"),
+    ("weights", '[2, 1, 1, 1, 1, 1, 1, 1, "1"]', "weights"), ("moment_arm", "true", "moment_arm"),
+    ("moment_arm", "nan", "moment_arm"), ("tip", '{ body = "ffdistal", offset = [0, 0, "0.026"] }',
+                                          "tip.offset"),
+])
+def test_a_number_written_otherwise_is_refused(tmp_path, key, value, field):
+  """Strings and bools used to pass as numbers (numpy converts "0.5" and True); a NaN moment arm
+  was blamed on the coupling."""
+  p = write(tmp_path, spec_text({key: value}))
+  with pytest.raises(ftm_jax.FtmError) as e:
+    load_hand(p)
+  check(e, p, "index", field)
+
+
+def torque_index(**fields):
+  base = {"actuation": '"torque"', "coupling": None, "torque_min": "[-0.5, -0.5, -0.5, -0.5]",
+          "torque_max": "[0.5, 0.5, 0.5, 0.5]"}
+  return {**base, **fields}
+
+
+def test_torque_finger_control(tmp_path):
+  """Control: the torque-driven index finger below loads (C = I, limits +-0.5 N m)."""
+  hand = load_hand(write(tmp_path, spec_text(torque_index())))
+  s = hand.fingers["index"].spec
+  assert s.actuation == "torque" and list(s.f_max) == [0.5] * 4
+
+
+@pytest.mark.parametrize("fields, field, words", [
+    ({"torque_max": '["0.5", "0.5", "0.5", "0.5"]'}, "torque_max", ["string", "'0.5'"]),
+    ({"torque_max": "[0.5, 0.5, -0.6, 0.5]"}, "torque_max", ["torque_min must be < torque_max",
+                                                              "'FFJ2'"]),
+    ({"torque_min": "[-0.5, 0.1, -0.5, -0.5]"}, "torque_min", ["below 0", "'FFJ3'"]),
+    ({"torque_max": "[0.5, 0.5, 0.5, 0.0]"}, "torque_max", ["above 0", "'FFJ1'"]),
+])
+def test_torque_limits_are_reported_in_the_users_words(tmp_path, fields, field, words):
+  """Bad torque limits of a torque-driven finger name torque_min / torque_max and a joint; they used
+  to be reported as field 'f_min' / 'f_max' "for every tendon" (there are no tendons)."""
+  p = write(tmp_path, spec_text(torque_index(**fields)))
+  with pytest.raises(ftm_jax.FtmError) as e:
+    load_hand(p)
+  check(e, p, "index", field, *words)
+  assert "tendon" not in str(e.value) and "f_m" not in str(e.value)
+
+
+def test_finger_spec_errors_of_torque_fingers_are_reworded():
+  """The safety net for limits that come from elsewhere (torque_from = "actuators"): FingerSpec's
+  f_min / f_max wording is mapped to the torque fields."""
+  from ftm_jax.hand.model import _in_torque_words
+  from ftm_jax.hand.spec_file import FingerEntry
+  entry = FingerEntry(name="index", joints=("a", "b", "c"), tip_site="t", tip_body=None,
+                      tip_offset=np.zeros(3), coupling=np.eye(3), f_min=None, f_max=None,
+                      fmv=np.array([0, 0, -1.0]), directions=np.zeros((1, 3)), weights=np.ones(1),
+                      q_min=None, q_max=None, actuation="torque", torque_from=None)
+  e = ftm_jax.FtmError("f_min must be < f_max for every tendon; tendon 2 has 1 >= 1", source="s",
+                       finger="index", field="f_max")
+  out = _in_torque_words(e, entry)
+  assert out.field == "torque_max" and "for every joint; joint 2" in str(out)
+  assert "tendon" not in str(out)
+  out = _in_torque_words(e, dataclasses.replace(entry, torque_from="actuators"))
+  assert out.field == "torque_from" and "actuators' torque limits" in str(out)
+
+
+@pytest.mark.parametrize("tip", ['{ site = "ff_tip", ofset = [0, 0, 0.01] }', "{ site = 5 }"])
+def test_tip_with_an_unknown_key_or_a_non_string_name(tmp_path, tip):
+  """A misspelt key in the tip table used to be ignored; a number as the site name raised TypeError
+  from MuJoCo's name lookup."""
+  p = write(tmp_path, spec_text({"tip": tip}))
+  with pytest.raises(ftm_jax.FtmError) as e:
+    load_hand(p)
+  check(e, p, "index", "tip")
+
+
+@pytest.mark.parametrize("directions", ['{ rings = 0 }', '{ rings = "4" }', '{ rings = 4.5 }',
+                                        '{ rings = 100000, azimuths = 100000 }'])
+def test_bad_direction_rings(tmp_path, directions):
+  """rings = 0 used to raise ValueError, "4" and 4.5 were taken as 4, and 10^10 directions ran for
+  minutes building the set."""
+  p = write(tmp_path, spec_text({"directions": directions}))
+  with pytest.raises(ftm_jax.FtmError) as e:
+    load_hand(p)
+  check(e, p, "index", "directions")
+
+
+def test_frame_body_that_is_not_a_name(tmp_path):
+  """A list as frame.body used to raise TypeError from MuJoCo's name lookup (found by the fuzz)."""
+  p = write(tmp_path, spec_text(frame='body = ["palm"]'))
+  with pytest.raises(ftm_jax.FtmError) as e:
+    load_hand(p)
+  check(e, p, None, "frame.body")
+
+
+def test_unknown_bundled_name_lists_the_bundled_hands(tmp_path):
+  with pytest.raises(ftm_jax.FtmError) as e:
+    load_hand("leap")
+  msg = str(e.value)
+  assert "not a bundled hand" in msg and "['shadow']" in msg and "not a file" in msg
+  with pytest.raises(ftm_jax.FtmError, match="is a directory"):
+    load_hand(tmp_path)
+  p = write(tmp_path, spec_text(mjcf=tmp_path))
+  with pytest.raises(ftm_jax.FtmError) as e:
+    load_hand(p)
+  check(e, p, None, "mjcf", "is a directory")
