@@ -8,47 +8,86 @@
                                                             (ftm_jax.cli.grasp)
 
 Errors in what the user gave (a spec, a file, an argument) print one ``error:`` line naming the file,
-the finger and the field, and exit with status 2, without a traceback. Nothing existing is overwritten
-unless ``--force`` is given. Each command imports what it computes with (JAX, MuJoCo) only when it
-runs, so ``--help`` answers at once.
+the finger and the field or option, and exit with status 2, without a traceback. Every argument and
+every output path is checked before any computation starts (:mod:`ftm_jax.cli.common`). Outputs are
+written all together or not at all (:class:`ftm_jax.files.Outputs`); nothing existing is overwritten
+unless ``--force`` is given; Ctrl-C leaves the output directory as it was and prints one
+``interrupted:`` line, status 130. Each command imports what it computes with (MuJoCo, the maps)
+only when it runs. ``python -m ftm_jax.cli`` is the same command.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 from ftm_jax.cli import grasp, pose
 from ftm_jax.cli import map as map_command
 from ftm_jax.cli import plot as plot_command
-from ftm_jax.cli.common import EXIT_USAGE
+from ftm_jax.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, Interrupted, Parser
 from ftm_jax.errors import FtmError
 
 COMMANDS = (map_command, plot_command, pose, grasp)
 
 
-def build_parser() -> argparse.ArgumentParser:
-  """The parser of every subcommand."""
-  p = argparse.ArgumentParser(prog="ftm-jax", description="Fingertip Manipulability maps of "
-                              "tendon-driven hands (Li et al., RA-L 2024).")
-  sub = p.add_subparsers(dest="command", required=True)
+def build_parser() -> Parser:
+  """The parser of every subcommand (usage errors print one line, status 2).
+
+  Returns:
+    The parser.
+  """
+  p = Parser(prog="ftm-jax", description="Fingertip Manipulability maps of tendon-driven hands "
+             "(Li et al., RA-L 2024).")
+  sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
   for command in COMMANDS:
     command.add_parser(sub)
   return p
 
 
+def error_line(e: FtmError) -> str:
+  """The error as one line: a command-line option is called an option (``option --radius``), not a
+  field, and line breaks in what the message quotes become spaces.
+
+  Args:
+    e: the error.
+
+  Returns:
+    The line, without the ``error:`` prefix.
+  """
+  text = str(e)
+  if e.field and e.field.startswith("-"):
+    text = text.replace(f"field '{e.field}'", f"option {e.field}", 1)
+  return " ".join(text.split())
+
+
 def main(argv=None) -> int:
-  """Run ``ftm-jax`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+  """Run ``ftm-jax`` with ``argv`` (default ``sys.argv[1:]``).
+
+  Args:
+    argv: the arguments after the program name.
+
+  Returns:
+    The exit status: 0, 2 for bad input (one ``error:`` line on stderr), 130 after Ctrl-C (one
+    ``interrupted`` line).
+  """
   parser = build_parser()
-  args = parser.parse_args(argv)
+  try:
+    args = parser.parse_args(argv)
+  except SystemExit as e:  # --help (0) or a usage error (2, its one line already printed)
+    return e.code if isinstance(e.code, int) else EXIT_USAGE
+  except KeyboardInterrupt:
+    print("interrupted", file=sys.stderr)
+    return EXIT_INTERRUPTED
   try:
     return args.func(args)
   except FtmError as e:
-    print(f"error: {e}", file=sys.stderr)
+    print(f"error: {error_line(e)}", file=sys.stderr)
     return EXIT_USAGE
+  except Interrupted as e:
+    print(f"interrupted: {e}", file=sys.stderr)
+    return EXIT_INTERRUPTED
   except KeyboardInterrupt:
     print("interrupted", file=sys.stderr)
-    return 130
+    return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -11,81 +11,121 @@ prints pose, assignment, objective and the per-finger map-vs-direct table, and w
 
 from __future__ import annotations
 
+import inspect
 import json
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ftm_jax.cli.common import finger_list
+from ftm_jax import files
+from ftm_jax.cli import common
 from ftm_jax.errors import FtmError
 
 OBJECTS = ("sphere",)
+#: Voxel edge (m) of the maps built when neither ``--maps`` nor ``--voxel-size`` is given.
+VOXEL_SIZE = 0.002
 
 
 def add_parser(sub) -> None:
-  """Register the ``grasp`` subcommand."""
+  """Register the ``grasp`` subcommand.
+
+  Args:
+    sub: the parent parser's subparsers.
+  """
   p = sub.add_parser("grasp", help="object pose and finger assignment maximising the product of "
                      "FtM (paper Sec. V, eqs. 32-33) by gradient search")
   p.set_defaults(func=run)
-  p.add_argument("--hand", default="shadow", help="bundled hand name or hand spec TOML "
-                 "(default: the bundled Shadow Hand)")
+  p.add_argument("--hand", default="shadow", type=common.HandArg(),
+                 help="bundled hand name or hand spec TOML (default: the bundled Shadow Hand)")
   p.add_argument("--object", choices=OBJECTS, default="sphere",
                  help="object (sphere: the paper's example, three contacts)")
-  p.add_argument("--radius", type=float, default=0.025, help="sphere radius in metres (0.025)")
+  p.add_argument("--radius", type=common.LENGTH, default=0.025,
+                 help="sphere radius in metres (0.025)")
   p.add_argument("--fingers", default="thumb,index,middle",
                  help="comma-separated fingers, the opposing one first (thumb,index,middle)")
   p.add_argument("--maps", default=None,
+                 type=common.PathArg("dir", "a directory of maps (ftm-jax map --out DIR)"),
                  help="directory of saved maps (ftm-jax map --out DIR); default: build them")
-  p.add_argument("--voxel-size", type=float, default=0.002,
-                 help="voxel edge in metres when building maps (0.002)")
-  p.add_argument("--candidates", type=int, default=None,
-                 help="configurations per finger when building maps (default 2^20)")
-  p.add_argument("--seed", type=int, default=0, help="seed of map building and search")
-  p.add_argument("--starts", type=int, default=48, help="gradient search starts (48)")
-  p.add_argument("--steps", type=int, default=200, help="gradient search steps (200)")
+  p.add_argument("--voxel-size", type=common.LENGTH, default=None,
+                 help=f"voxel edge in metres when building maps ({VOXEL_SIZE})")
+  p.add_argument("--candidates", type=common.CANDIDATES, default=None,
+                 help="configurations per finger when building maps, below 2^32 (default 2^20)")
+  p.add_argument("--seed", type=common.SEED, default=0,
+                 help="seed of map building and search (any integer; 0)")
+  p.add_argument("--starts", type=common.POSITIVE_STEPS, default=48,
+                 help="gradient search starts (48)")
+  p.add_argument("--steps", type=common.STEPS, default=200, help="gradient search steps (200)")
   p.add_argument("--pso", action="store_true",
                  help="also run the particle swarm baseline (the paper's method) and compare")
-  p.add_argument("--out", default="out/grasp", help="output directory (default out/grasp)")
+  p.add_argument("--out", default="out/grasp",
+                 type=common.PathArg("out_dir", "an output directory"),
+                 help="output directory (default out/grasp)")
   p.add_argument("--no-plot", action="store_true")
   p.add_argument("--force", action="store_true", help="overwrite existing outputs")
   p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def _fingers(arg) -> list[str]:
-  names = finger_list(str(arg))
-  if not names:
-    raise FtmError("no finger given", field="--fingers")
-  return names
+def _check_search(optimize_grasp, starts: int, steps: int) -> None:
+  """The search records every start's objective at every step (two float32 / int32 tables of
+  (total steps + 1) x starts); those must fit in memory, and the step count in int32."""
+  defaults = {k: v.default for k, v in inspect.signature(optimize_grasp).parameters.items()}
+  total = steps + (defaults["rounds"] - 1) * defaults["refine_steps"] + defaults["polish_steps"]
+  if total > common.INT32_MAX:
+    raise FtmError(f"{steps} steps make {total} in all with the refinement and polish, more than "
+                   "int32 step counters hold", field="--steps")
+  need = 2 * 4 * (total + 1) * starts
+  memory = common.physical_memory()
+  if memory is not None and need > memory:
+    raise FtmError(f"{starts} starts x {total} steps: the search's per-step record of every start "
+                   f"needs {need / 2**30:.3g} GiB, more than this machine's {memory / 2**30:.3g} "
+                   "GiB; use fewer --starts or --steps", field="--starts")
 
 
-def _load_or_build(hand, names, args):
-  from ftm_jax.maps import build_map, load_maps
-  if args.maps is not None:
-    src = Path(args.maps)
-    if not src.is_dir():
-      raise FtmError("not a directory of maps", source=src, field="--maps")
-    maps = load_maps(src)
-    missing = [n for n in names if n not in maps]
-    if missing:
-      raise FtmError(f"no map for finger(s) {missing} (found {sorted(maps)})", source=src,
-                     field="--maps")
-    for n in names:
-      h = maps[n].metadata.get("hand")
-      if h is not None and h != hand.name:
-        raise FtmError(f"the map of {n!r} was built for hand {h!r}, not {hand.name!r}",
-                       source=src / f"{n}.npz", field="hand")
-    return {n: maps[n] for n in names}, False
-  if args.voxel_size <= 0:
-    raise FtmError(f"must be positive, got {args.voxel_size}", field="--voxel-size")
-  import jax
+def _check_reach(hand, problem, names, radius) -> None:
+  """Whatever the assignment, two contacts are held by two fingertips, which can be at most
+  ``|c_a - c_b| + r_a + r_b`` apart (:func:`ftm_jax.cli.common.reach`): a sphere whose contacts are
+  farther apart than any two fingertips can be cannot be grasped."""
+  if len(names) < 2:
+    return
+  balls = [common.reach(hand, n) for n in names]
+  span = max(float(np.linalg.norm(ca - cb)) + ra + rb
+             for i, (ca, ra) in enumerate(balls) for (cb, rb) in balls[i + 1:])
+  c = np.asarray(problem.contacts, np.float64)
+  apart = float(np.max(np.linalg.norm(c[:, None] - c[None], axis=-1)))
+  if apart > span:
+    raise FtmError(f"a sphere of radius {radius:g} m cannot be grasped by {names}: two of its "
+                   f"contacts are {apart:.3g} m apart, but no two of these fingertips can be more "
+                   f"than {span:.3g} m apart", field="--radius")
+
+
+def _load(hand, names, src: Path) -> dict:
+  """The saved maps of the named fingers, checked against the hand (no JAX)."""
+  from ftm_jax.maps.ftm_map import load_maps
+  from ftm_jax.maps.pose import check_map_hand
+  maps = load_maps(src)
+  missing = [n for n in names if n not in maps]
+  if missing:
+    raise FtmError(f"no map for finger(s) {missing} (found {sorted(maps)})", source=src,
+                   field="--maps")
+  for n in names:
+    h = maps[n].metadata.get("hand")
+    if h is not None and h != hand.name:
+      raise FtmError(f"the map of {n!r} was built for hand {h!r}, not {hand.name!r}",
+                     source=src, finger=n, field="hand")
+    check_map_hand(maps[n], hand)
+  return {n: maps[n] for n in names}
+
+
+def _build(hand, names, args) -> dict:
   from ftm_jax.io.report import ProgressBar
+  from ftm_jax.maps.build import build_map
   bar = None if args.quiet else ProgressBar("  building maps")
-  maps = build_map(hand, list(names), voxel_size=args.voxel_size, candidates=args.candidates,
-                   key=jax.random.key(args.seed), progress=bar)
+  maps = build_map(hand, list(names), voxel_size=args.voxel_size or VOXEL_SIZE,
+                   candidates=args.candidates, key=common.seed_key(args.seed), progress=bar)
   if bar is not None:
     print()
-  return maps, True
+  return maps
 
 
 def _vec(x, scale=1.0, fmt="{:+.2f}"):
@@ -93,61 +133,89 @@ def _vec(x, scale=1.0, fmt="{:+.2f}"):
 
 
 def run(args) -> int:
-  """Run the subcommand; returns the exit status."""
-  import jax
+  """Run the subcommand.
+
+  Args:
+    args: the parsed arguments.
+
+  Returns:
+    The exit status.
+  """
   from ftm_jax.grasp import problem as gp
-  from ftm_jax.grasp.pso import pso_grasp
   from ftm_jax.grasp.search import optimize_grasp
-  from ftm_jax.grasp.verify import format_table, verify_grasp
   from ftm_jax.hand.model import load_hand
 
   hand = load_hand(args.hand)
-  names = _fingers(args.fingers)
-  for n in names:
-    hand.finger(n)
-  if not args.radius > 0:
-    raise FtmError(f"must be positive, got {args.radius}", field="--radius")
+  names = common.finger_list(str(args.fingers))
+  if not names:
+    raise FtmError("no finger given", field="--fingers")
+  names = common.check_fingers(hand, names, "--fingers")
   problem = gp.sphere_problem(args.radius, tuple(names))
-  out = Path(args.out)
-  if out.exists() and not out.is_dir():
-    raise FtmError("exists and is not a directory", source=out, field="--out")
-  targets = [out / "grasp.json"] + ([] if args.no_plot else [out / "grasp.png"])
+  _check_reach(hand, problem, names, args.radius)
+  _check_search(optimize_grasp, args.starts, args.steps)
+  loaded = None
   if args.maps is None:
-    targets += [out / "maps" / f"{n}.npz" for n in names]
-  existing = [str(t) for t in targets if t.exists()]
-  if existing and not args.force:
-    raise FtmError(f"would overwrite {existing}; pass --force to replace them, or choose another "
-                   "--out", source=out)
+    common.check_voxel_size(hand, names, args.voxel_size or VOXEL_SIZE)
+  else:
+    for flag, value in (("--voxel-size", args.voxel_size), ("--candidates", args.candidates)):
+      if value is not None:
+        raise FtmError(f"applies only when building maps, and --maps {args.maps} loads them; leave "
+                       f"out one of {flag} and --maps", field=flag)
+    loaded = _load(hand, names, Path(args.maps))
+  out = Path(args.out)
+  outputs = ["grasp.json"] + ([] if args.no_plot else ["grasp.png"])
+  if args.maps is None:
+    outputs += [f"maps/{n}.npz" for n in names]
+  transaction = common.prepare_outputs(out, outputs, args.force)
+
+  import jax
+  from ftm_jax.grasp.pso import pso_grasp
+  from ftm_jax.grasp.verify import format_table, verify_grasp
   print(f"ftm-jax grasp: hand '{hand.name}', {args.object} r = {1000 * args.radius:g} mm, fingers "
         f"{names}, device {jax.default_backend()}", flush=True)
-  t0 = time.perf_counter()
-  maps, built = _load_or_build(hand, names, args)
-  voxel = maps[names[0]].voxel_size
-  print(f"maps: {'built' if built else 'loaded from ' + str(args.maps)}, voxel "
-        f"{1000 * voxel:g} mm ({time.perf_counter() - t0:.1f} s)", flush=True)
-  key = jax.random.key(args.seed)
-  res = optimize_grasp(maps, problem, key=key, starts=args.starts, steps=args.steps)
-  print(f"gradient search: {res.info['starts']} starts, {res.info['steps']} + "
-        f"{res.info['refine_steps']} steps, {res.info['num_assignments']} assignments, "
-        f"{res.info['seconds']:.2f} s (first call includes compilation)")
-  pso = None
-  if args.pso:
-    pso = pso_grasp(maps, problem, key=key)
-    print(f"particle swarm: {pso.info['swarms']} x {pso.info['particles']} particles, "
-          f"{pso.info['iterations']} iterations, {pso.info['seconds']:.2f} s, eq. 32 = "
-          f"{pso.objective:.4g}" + ("" if pso.feasible else " (no feasible pose)"))
-  out.mkdir(parents=True, exist_ok=True)
-  if built:
-    for n, m in maps.items():
-      m.save(out / "maps" / f"{n}.npz", overwrite=args.force)
-  summary = {"hand": hand.name, "object": args.object, "radius_m": args.radius,
-             "fingers": names, "voxel_size_m": voxel, "seed": args.seed,
-             "maps": str(args.maps) if args.maps else str(out / "maps"),
-             "contacts_object_frame_m": np.asarray(problem.contacts).tolist(),
-             "feasible": res.feasible, "search": res.info}
-  if not res.feasible:
-    (out / "grasp.json").write_text(json.dumps(summary, indent=2, default=float))
-    raise FtmError(f"no feasible grasp: {res.info.get('message', '')}", field="--radius")
+  infeasible = None
+  with common.transaction(transaction) as staged:
+    t0 = time.perf_counter()
+    built = loaded is None
+    maps = _build(hand, names, args) if built else loaded
+    voxel = maps[names[0]].voxel_size
+    print(f"maps: {'built' if built else 'loaded from ' + str(args.maps)}, voxel "
+          f"{1000 * voxel:g} mm ({time.perf_counter() - t0:.1f} s)", flush=True)
+    key = common.seed_key(args.seed)
+    res = optimize_grasp(maps, problem, key=key, starts=args.starts, steps=args.steps)
+    print(f"gradient search: {res.info['starts']} starts, {res.info['steps']} + "
+          f"{res.info['refine_steps']} steps, {res.info['num_assignments']} assignments, "
+          f"{res.info['seconds']:.2f} s (first call includes compilation)")
+    pso = None
+    if args.pso:
+      pso = pso_grasp(maps, problem, key=key)
+      print(f"particle swarm: {pso.info['swarms']} x {pso.info['particles']} particles, "
+            f"{pso.info['iterations']} iterations, {pso.info['seconds']:.2f} s, eq. 32 = "
+            f"{pso.objective:.4g}" + ("" if pso.feasible else " (no feasible pose)"))
+    if built:
+      for n, m in maps.items():
+        m.save(staged.stage(f"maps/{n}.npz"), overwrite=True)
+    summary = {"hand": hand.name, "object": args.object, "radius_m": args.radius,
+               "fingers": names, "voxel_size_m": voxel, "seed": args.seed,
+               "maps": str(args.maps) if args.maps else str(out / "maps"),
+               "contacts_object_frame_m": np.asarray(problem.contacts).tolist(),
+               "feasible": res.feasible, "search": res.info}
+    if not res.feasible:
+      files.write_text(staged.stage("grasp.json"), json.dumps(summary, indent=2, default=float))
+      if not args.no_plot:
+        staged.discard("grasp.png")
+      infeasible = f"no feasible grasp: {res.info.get('message', '')}"
+    else:
+      _report(hand, maps, problem, res, pso, summary, staged, args, format_table, verify_grasp)
+  if infeasible is not None:
+    raise FtmError(infeasible, field="--radius")
+  print("wrote grasp.json" + ("" if args.no_plot else ", grasp.png")
+        + (", maps/" if built else "") + f" to {out}/")
+  return 0
+
+
+def _report(hand, maps, problem, res, pso, summary, staged, args, format_table, verify_grasp):
+  """Print the answer and stage grasp.json (and grasp.png)."""
   pose = res.pose
   x_o = pose.centre(problem)
   phi = pose.rotation_vector()
@@ -170,11 +238,8 @@ def run(args) -> int:
       "objective_direct": ver.objective_direct})
   if pso is not None:
     summary["pso"] = {"objective": pso.objective, "feasible": pso.feasible, "info": pso.info}
-  (out / "grasp.json").write_text(json.dumps(summary, indent=2, default=float))
+  files.write_text(staged.stage("grasp.json"), json.dumps(summary, indent=2, default=float))
   if not args.no_plot:
     from ftm_jax.io.grasp_figure import grasp_figure
-    grasp_figure(hand, maps, problem, res, out / "grasp.png", q={n: c.q for n, c in
-                                                                  ver.fingers.items()})
-  print("wrote grasp.json" + ("" if args.no_plot else ", grasp.png")
-        + (", maps/" if built else "") + f" to {out}/")
-  return 0
+    grasp_figure(hand, maps, problem, res, staged.stage("grasp.png"),
+                 q={n: c.q for n, c in ver.fingers.items()})

@@ -1,5 +1,10 @@
 """``ftm-jax pose MAP X Y Z [--hand SPEC] [--iterations N] [--json]``: the refined best pose of a saved
-finger map for a fingertip target (:func:`ftm_jax.maps.pose.best_pose`)."""
+finger map for a fingertip target (:func:`ftm_jax.maps.pose.best_pose`).
+
+The hand is ``--hand``, else the map's recorded spec file if it still exists, else the bundled hand
+the map names. A map records the text of the spec it was built from; when the hand's spec text now
+differs, one warning line on stderr names both files, and the results use the current spec.
+"""
 
 from __future__ import annotations
 
@@ -8,20 +13,28 @@ from pathlib import Path
 
 import numpy as np
 
+from ftm_jax.cli import common
 from ftm_jax.errors import FtmError
-from ftm_jax.maps.pose import TOLERANCE, PoseResult, best_pose
 
 
 def add_parser(sub) -> None:
-  """Register the ``pose`` subcommand."""
+  """Register the ``pose`` subcommand.
+
+  Args:
+    sub: the parent parser's subparsers.
+  """
   po = sub.add_parser("pose", help="best stored pose of a saved finger map for a fingertip target, "
                       "refined by IK, with its metrics")
-  po.add_argument("map", help="a saved finger map (.npz)")
-  po.add_argument("xyz", nargs=3, type=float, metavar=("X", "Y", "Z"),
-                  help="fingertip target in the hand frame (m)")
-  po.add_argument("--hand", default=None, help="hand spec TOML or bundled name (default: from the "
-                  "map's metadata, 'hand_source' if that file exists, else the bundled 'hand')")
-  po.add_argument("--iterations", type=int, default=32, help="most DLS refinement steps (32)")
+  po.add_argument("map", metavar="MAP", type=common.PathArg("file", "a map file (.npz)"),
+                  help="a saved finger map (.npz)")
+  for axis in "xyz":
+    po.add_argument(axis, metavar=axis.upper(), type=common.COORDINATE,
+                    help=f"fingertip target's {axis.upper()} in the hand frame (m)")
+  po.add_argument("--hand", default=None, type=common.HandArg(),
+                  help="hand spec TOML or bundled name (default: from the map's metadata, "
+                  "'hand_source' if that file exists, else the bundled 'hand')")
+  po.add_argument("--iterations", type=common.STEPS, default=32,
+                  help="most DLS refinement steps (32)")
   po.add_argument("--json", action="store_true", help="print the result as JSON")
   po.set_defaults(func=run)
 
@@ -43,16 +56,27 @@ def _hand_for(ftm_map, source: Path, override):
 
 
 def run(args) -> int:
-  """``ftm-jax pose MAP X Y Z``: print the refined best pose and its metrics."""
+  """``ftm-jax pose MAP X Y Z``: print the refined best pose and its metrics.
+
+  Args:
+    args: the parsed arguments.
+
+  Returns:
+    The exit status.
+  """
   from ftm_jax.maps.ftm_map import load_map
+  from ftm_jax.maps.pose import TOLERANCE, PoseResult, best_pose, check_map_hand
   src = Path(args.map)
   ftm_map = load_map(src)
   hand = _hand_for(ftm_map, src, args.hand)
-  if args.iterations < 0:
-    raise FtmError(f"must be >= 0, got {args.iterations}", field="--iterations")
-  res = best_pose(ftm_map, hand, np.asarray(args.xyz), iterations=args.iterations)
+  check_map_hand(ftm_map, hand)
+  built_from = (ftm_map.metadata or {}).get("hand_spec")
+  if built_from is not None and built_from != hand.spec_text:
+    common.warn(f"{src} was built from another version of the hand spec than {hand.source} holds "
+                "now; the results use the current spec")
+  target = [float(args.x), float(args.y), float(args.z)]
+  res = best_pose(ftm_map, hand, np.asarray(target), iterations=args.iterations)
   res = PoseResult(*(np.asarray(x) for x in res))
-  target = [float(x) for x in args.xyz]
   doc = {"finger": ftm_map.finger, "target_m": target, "reachable": bool(res.reachable),
          "converged": bool(res.converged), "voxel": [int(v) for v in res.voxel],
          "joints": list(ftm_map.joint_names), "q_rad": [float(v) for v in res.q],

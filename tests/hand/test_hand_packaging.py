@@ -64,6 +64,10 @@ def test_bundled_hand_is_in_the_distribution_and_loads_from_it(tmp_path):
   for w in WANT:
     assert w in names, (w, sorted(n for n in names if "assets" in n))
   assert "ftm_jax/hand/model.py" in names
+  # the `ftm-jax` entry point (ftm_jax.cli:main) and `python -m ftm_jax.cli` ship too (the
+  # package list once left ftm_jax.cli out, so a normal install had a script that could not import)
+  assert "ftm_jax/cli/__init__.py" in names and "ftm_jax/cli/__main__.py" in names
+  assert "ftm_jax/files.py" in names
   # the spec's `mjcf` (relative to the spec) resolves inside the built package
   code = ("import ftm_jax, ftm_jax.hand.model as hm; h = hm.load_hand('shadow'); "
           "print(ftm_jax.__file__); print(hm.bundled_spec_path('shadow')); print(h.mjcf); "
