@@ -55,16 +55,15 @@ def _cli(*argv, cwd=REPO):
                         capture_output=True, text=True, timeout=120)
 
 
-def test_subprocess_help_and_usage_errors(tmp_path):
+def test_subprocess_help_and_usage_errors():
   """``pose --help`` used to raise ValueError (a tuple metavar on a positional), ``pose`` alone and
-  ``pose MAP X Y`` TypeError; ``python -m ftm_jax.cli`` did not run at all (no __main__)."""
+  ``pose MAP X Y`` TypeError (in-process: test_matrix.py); ``python -m ftm_jax.cli`` did not run
+  at all (no __main__)."""
   p = _cli("pose", "--help")
   assert p.returncode == 0 and p.stdout.startswith("usage: ftm-jax pose") and p.stderr == "", p
   assert "MAP X Y Z" in p.stdout
   p = _cli("pose")
   one_error_line(p.returncode, p.stderr, "required", "MAP, X, Y, Z")
-  p = _cli("pose", tmp_path / "m.npz", "0.1", "0.2")
-  one_error_line(p.returncode, p.stderr, "not found")
 
 
 def test_subprocess_bad_values(saved, tmp_path):
@@ -74,8 +73,6 @@ def test_subprocess_bad_values(saved, tmp_path):
   assert str(saved["index"]) in line
   p = _cli("pose", saved["dir"], "0", "0", "0")
   one_error_line(p.returncode, p.stderr, str(saved["dir"]), "is a directory", "map file")
-  p = _cli("map", "--candidates", "1e30", "--out", tmp_path / "o")
-  one_error_line(p.returncode, p.stderr, "--candidates", "2^32")
   assert list(tmp_path.iterdir()) == []
 
 

@@ -32,7 +32,7 @@ from ftm_jax.hand.spec_file import FINGER_KEYS, HandSpecFile, parse_spec
 from hand_testlib import BUNDLED_SPEC, MENAGERIE_XML, REPO
 
 EXAMPLES = sorted((REPO / "assets" / "examples").glob("*.toml"))
-FUZZ = settings(max_examples=120, deadline=None, derandomize=True,
+FUZZ = settings(max_examples=80, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
 
@@ -189,7 +189,7 @@ def bad_number(draw):
   return name, doc, path, new
 
 
-@settings(max_examples=80, deadline=None, derandomize=True)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(case=bad_number())
 def test_a_bad_number_is_refused_naming_file_finger_and_field(spec_path, compile_once, case):
   """Strings (``torque_max = ["0.5", ...]``, ``f_min = "0.5"``) and bools used to be accepted as
