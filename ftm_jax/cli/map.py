@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 
 from ftm_jax import files
 from ftm_jax.cli import common
@@ -77,7 +78,7 @@ def run(args) -> int:
 
   import jax
   from ftm_jax.io.report import ProgressBar, summary_table
-  from ftm_jax.maps.build import build_map
+  from ftm_jax.maps.build import CoverageWarning, build_map
 
   print(f"ftm-jax map: hand '{hand.name}' ({hand.source}), fingers {names}, voxel "
         f"{args.voxel_size * 1000:g} mm, method {args.method}, candidates {args.candidates}, "
@@ -85,10 +86,12 @@ def run(args) -> int:
   with common.transaction(transaction) as staged:
     bar = None if args.quiet else ProgressBar("  building")
     t0 = time.perf_counter()
-    maps = build_map(hand, names, voxel_size=args.voxel_size, candidates=args.candidates,
-                     method=args.method, key=common.seed_key(args.seed),
-                     chunk_size=args.chunk_size, model=args.model, gravity=args.gravity,
-                     progress=bar, refine=args.refine)
+    with warnings.catch_warnings():  # thin coverage is reported below the summary table
+      warnings.simplefilter("ignore", CoverageWarning)
+      maps = build_map(hand, names, voxel_size=args.voxel_size, candidates=args.candidates,
+                       method=args.method, key=common.seed_key(args.seed),
+                       chunk_size=args.chunk_size, model=args.model, gravity=args.gravity,
+                       progress=bar, refine=args.refine)
     wall = time.perf_counter() - t0
     rows = []
     for n, m in maps.items():

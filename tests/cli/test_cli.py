@@ -70,6 +70,10 @@ def test_map_writes_maps_summary_and_pictures(mapped, shadow):
   out, rc, stdout, stderr = mapped
   assert rc == 0, f"exit status {rc}: {stderr}"
   assert stderr == "", "--quiet: nothing on stderr"
+  # these settings cover the workspace thinly (a median of a few candidates per voxel): said once,
+  # below the summary table, naming the finger
+  warned = [line for line in stdout.splitlines() if line.startswith("warning: index: ")]
+  assert warned and any("candidates per reachable voxel" in line for line in warned)
   for name in ("index.npz", "summary.json", "hand_ftm.png", "index_slices.png"):
     assert (out / name).is_file() and (out / name).stat().st_size > 0, f"{name} not written"
   for name in ("hand_ftm.png", "index_slices.png"):
