@@ -29,6 +29,7 @@ import itertools
 import math
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -63,7 +64,7 @@ def box_zonotope(coupling: jnp.ndarray, f_min, f_max, bias=None) -> Zonotope:
   """The torque zonotope ``P_tau = {C f - bias : f_min <= f <= f_max}`` (eq. 13).
 
   Args:
-    coupling: (m, n) coupling matrix C (moment arms, metres).
+    coupling: (m, n) coupling matrix C (moment arms, metres), or (m, n, *batch) per configuration.
     f_min: scalar or (n,) lower tendon forces (N).
     f_max: scalar or (n,) upper tendon forces (N).
     bias: optional (m, *batch) joint-torque bias subtracted from every torque (gravity ``G(q)``,
@@ -74,14 +75,16 @@ def box_zonotope(coupling: jnp.ndarray, f_min, f_max, bias=None) -> Zonotope:
     ``C diag((f_max - f_min) / 2)``.
   """
   coupling = jnp.asarray(coupling)
-  n = coupling.shape[-1]
+  n = coupling.shape[1]
   f_min = jnp.broadcast_to(jnp.asarray(f_min, coupling.dtype), (n,))
   f_max = jnp.broadcast_to(jnp.asarray(f_max, coupling.dtype), (n,))
   center = linalg.matvec(coupling, (f_min + f_max) / 2)
   if bias is not None:
     bias = jnp.asarray(bias, coupling.dtype)
-    center = linalg.pad_batch(center, 1, bias.ndim - 1) - bias
-  return Zonotope(center, coupling * ((f_max - f_min) / 2)[None, :])
+    nb = max(bias.ndim - 1, coupling.ndim - 2)
+    center = linalg.pad_batch(center, 1, nb) - linalg.pad_batch(bias, 1, nb)
+  half = linalg.pad_batch(((f_max - f_min) / 2)[None, :], 2, coupling.ndim - 2)
+  return Zonotope(center, coupling * half)
 
 
 def linear_image(a: jnp.ndarray, z: Zonotope) -> Zonotope:
@@ -131,6 +134,10 @@ def _facets_3d(z: Zonotope) -> HalfSpaces:
   g = z.generators  # (3, n, *batch)
   c = linalg.pad_batch(z.center, 1, g.ndim - 2)
   n = g.shape[1]
+  if n < 2:  # no pair: no facet of a full-dimensional zonotope
+    batch = jnp.broadcast_shapes(g.shape[2:], c.shape[1:])
+    return HalfSpaces(jnp.zeros((0, 3) + batch, g.dtype), jnp.zeros((0,) + batch, g.dtype),
+                      jnp.zeros((0,) + batch, bool))
   blocks = []
   for i in range(n - 1):
     gi, rest = g[:, i:i + 1], g[:, i + 1:]
@@ -157,7 +164,7 @@ def _facets_3d(z: Zonotope) -> HalfSpaces:
   )
 
 
-def facets(z: Zonotope) -> HalfSpaces:
+def facets(z: Zonotope, *, lower_rank: bool = False) -> HalfSpaces:
   """Exact H-representation of a zonotope in R^d, d >= 2.
 
   For every (d-1)-subset of generators, the normal is their generalised cross product (for d = 3 the
@@ -165,20 +172,31 @@ def facets(z: Zonotope) -> HalfSpaces:
   only if the normal's length exceeds ``1000 eps`` times the product of the generators' lengths
   (Hadamard's bound), so parallel, zero or otherwise dependent generators are masked.
 
+  That is the whole H-representation of a full-dimensional zonotope. A lower-dimensional one (its
+  generators span fewer than d dimensions: an underactuated finger's force set) has none of its
+  own: with ``lower_rank`` (d = 2 or 3), the half-spaces of its affine hull and of its relative
+  boundary are added, valid only at the rank the generators have: for a planar zonotope in R^3 the
+  plane (both sides) and the in-plane edges ``n x g_k``; for a segment the two planes through it
+  and its two caps; for a point six planes. The ranks are decided to ``1000 eps`` relative.
+
   Args:
-    z: zonotope with d-dimensional centre and n >= d-1 generators.
+    z: zonotope with d-dimensional centre and n >= d-1 generators; a trailing batch is allowed.
+    lower_rank: also describe zonotopes of lower dimension exactly (d = 2 or 3).
 
   Returns:
-    HalfSpaces with ``K = 2 C(n, d-1)`` rows: the normals ``+a`` of the subsets in lexicographic
-    order, then ``-a``.
+    HalfSpaces with ``K = 2 C(n, d-1)`` rows (plus, with ``lower_rank``, the rows of the lower-rank
+    descriptions, masked by rank): the normals ``+a`` of the subsets in lexicographic order, then
+    ``-a``.
   """
   g = z.generators
   d, n = g.shape[:2]
   if d == 3:
-    return _facets_3d(z)
+    h = _facets_3d(z)
+    return _concat(h, _lower_rank_3d(z)) if lower_rank else h
+  if d == 2 and lower_rank:
+    return _facets_2d(z)
   if g.ndim != 2:
-    raise ValueError("facets in R^d, d != 3, are built unbatched (once per finger); got generators "
-                     f"of shape {g.shape}")
+    return _batched(facets, z)
   idx = linalg.subsets(n, d - 1)  # (S, d-1)
   sub = jnp.moveaxis(g[:, idx], 0, 1)  # (S, d, d-1)
   raw = linalg.generalized_cross(sub)  # (S, d)
@@ -194,6 +212,129 @@ def facets(z: Zonotope) -> HalfSpaces:
       offsets=jnp.concatenate([spread + centre, spread - centre], axis=0),
       valid=jnp.concatenate([valid, valid], axis=0),
   )
+
+
+def _batched(fn, z: Zonotope) -> HalfSpaces:
+  """``fn`` of a zonotope with a trailing batch, by ``vmap`` over the flattened batch (for the R^d
+  facets, d != 3, of per-configuration torque zonotopes)."""
+  d, n = z.generators.shape[:2]
+  batch = z.generators.shape[2:]
+  g = z.generators.reshape((d, n, -1))
+  c = jnp.broadcast_to(linalg.pad_batch(z.center, 1, len(batch)), (d,) + batch).reshape((d, -1))
+  h = jax.vmap(lambda gi, ci: fn(Zonotope(ci, gi)), in_axes=(2, 1), out_axes=-1)(g, c)
+  return HalfSpaces(h.normals.reshape(h.normals.shape[:2] + batch),
+                    h.offsets.reshape(h.offsets.shape[:1] + batch),
+                    h.valid.reshape(h.valid.shape[:1] + batch))
+
+
+def _concat(*hs: HalfSpaces) -> HalfSpaces:
+  nb = max(h.normals.ndim - 2 for h in hs)
+  shape = jnp.broadcast_shapes(*(h.offsets.shape[1:] for h in hs))
+  fit = lambda x, core: jnp.broadcast_to(linalg.pad_batch(x, core, nb), x.shape[:core] + shape)
+  return HalfSpaces(jnp.concatenate([fit(h.normals, 2) for h in hs], axis=0),
+                    jnp.concatenate([fit(h.offsets, 1) for h in hs], axis=0),
+                    jnp.concatenate([fit(h.valid, 1) for h in hs], axis=0))
+
+
+def _unit(v, axis=0):
+  """``v / |v|`` over ``axis`` (size 2 or 3) and ``|v|^2``; 0 where v is 0."""
+  sq = linalg.sum_leading(jnp.moveaxis(v * v, axis, 0))
+  inv = jnp.where(sq > 0, 1.0 / jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
+  return v * jnp.expand_dims(inv, axis), sq
+
+
+def _halfspaces_of(normals, z: Zonotope, valid) -> HalfSpaces:
+  """Both signs of unit ``normals`` (K, d, *batch) with the zonotope's support offsets."""
+  g = z.generators
+  c = linalg.pad_batch(z.center, 1, g.ndim - 2)
+  d = g.shape[0]
+  dots = linalg.sum_leading(jnp.stack([normals[:, i][:, None] * g[i][None] for i in range(d)]))
+  gsq = linalg.sum_leading(g * g)
+  spread = _spread(dots, gsq, np.zeros(dots.shape[:2], bool))  # (K, *batch)
+  centre = linalg.sum_leading(jnp.stack([normals[:, i] * c[i][None] for i in range(d)]))
+  return HalfSpaces(jnp.concatenate([normals, -normals], axis=0),
+                    jnp.concatenate([spread + centre, spread - centre], axis=0),
+                    jnp.concatenate([valid, valid], axis=0))
+
+
+def _ranks_3d(z: Zonotope):
+  """``(rank3, rank2, rank1, plane normal n*, longest unit generator)`` of a zonotope in R^3."""
+  g = z.generators  # (3, n, *batch)
+  n = g.shape[1]
+  tol2 = _rtol(g.dtype) ** 2
+  gsq = g[0] * g[0] + g[1] * g[1] + g[2] * g[2]  # (n, *batch)
+  pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+  best_sq = jnp.zeros(g.shape[2:], g.dtype)
+  best = jnp.zeros((3,) + g.shape[2:], g.dtype)
+  best_rel = jnp.zeros(g.shape[2:], bool)
+  for i, j in pairs:  # the pair with the largest cross product spans the plane
+    a = jnp.stack([g[1, i] * g[2, j] - g[2, i] * g[1, j], g[2, i] * g[0, j] - g[0, i] * g[2, j],
+                   g[0, i] * g[1, j] - g[1, i] * g[0, j]])
+    sq = a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
+    take = sq > best_sq
+    best_sq = jnp.where(take, sq, best_sq)
+    best = jnp.where(take[None], a, best)
+    best_rel = jnp.where(take, sq > tol2 * gsq[i] * gsq[j], best_rel)
+  plane, _ = _unit(best)
+  off = (plane[0][None] * g[0] + plane[1][None] * g[1] + plane[2][None] * g[2])  # (n, *batch)
+  rank3 = best_rel & jnp.any(off * off > tol2 * gsq, axis=0)
+  k = jnp.argmax(gsq, axis=0)
+  longest = jnp.take_along_axis(g, k[None, None], axis=1)[:, 0]
+  tiny = jnp.finfo(g.dtype).tiny
+  rank1 = jnp.max(gsq, axis=0) > tiny
+  rank2 = best_rel & ~rank3
+  return rank3, rank2, rank1 & ~best_rel, plane, _unit(longest)[0]
+
+
+def _lower_rank_3d(z: Zonotope) -> HalfSpaces:
+  """The extra half-spaces that describe a planar, linear or point zonotope in R^3 exactly (masked
+  by rank; see :func:`facets`)."""
+  g = z.generators
+  nb = g.ndim - 2
+  n = g.shape[1]
+  rank3, rank2, rank1, plane, line = _ranks_3d(z)
+  rank0 = ~rank3 & ~rank2 & ~rank1
+  cross = lambda a, b: jnp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                                  a[0] * b[1] - a[1] * b[0]])
+  # planar: the plane, and one in-plane edge normal n* x g_k per generator
+  edges, esq = _unit(jnp.stack([cross(plane, g[:, k]) for k in range(n)]), axis=1)  # (n, 3, *b)
+  gsq = g[0] * g[0] + g[1] * g[1] + g[2] * g[2]
+  edge_ok = rank2[None] & (esq > (_rtol(g.dtype) ** 2) * gsq)
+  # linear: two planes through the segment, and its caps
+  axis = jnp.where(jnp.abs(line[0]) < 0.6, 1.0, 0.0)
+  ref = jnp.stack([axis, 1.0 - axis, jnp.zeros_like(axis)])
+  side1, _ = _unit(cross(line, ref))
+  side2 = cross(line, side1)
+  eye = jnp.broadcast_to(linalg.pad_batch(jnp.eye(3, dtype=g.dtype), 2, nb),
+                         (3, 3) + g.shape[2:])
+  normals = jnp.concatenate([plane[None], edges, side1[None], side2[None], line[None], eye])
+  valid = jnp.concatenate([rank2[None], edge_ok, rank1[None], rank1[None], rank1[None],
+                           jnp.broadcast_to(rank0[None], (3,) + rank0.shape)])
+  return _halfspaces_of(normals, z, valid)
+
+
+def _facets_2d(z: Zonotope) -> HalfSpaces:
+  """The H-representation of a zonotope in R^2, also of one whose generators are parallel (a
+  segment: its line, both sides, and its caps) or zero (a point)."""
+  g = z.generators  # (2, n, *batch)
+  n = g.shape[1]
+  nb = g.ndim - 2
+  perp, psq = _unit(jnp.stack([jnp.stack([-g[1, k], g[0, k]]) for k in range(n)]), axis=1)
+  gsq = g[0] * g[0] + g[1] * g[1]
+  tol2 = _rtol(g.dtype) ** 2
+  nonzero = psq > jnp.finfo(g.dtype).tiny  # (n, *batch)
+  k = jnp.argmax(gsq, axis=0)
+  line, lsq = _unit(jnp.take_along_axis(g, k[None, None], axis=1)[:, 0])
+  side = jnp.stack([-line[1], line[0]])
+  across = side[0][None] * g[0] + side[1][None] * g[1]
+  rank2 = jnp.any(across * across > tol2 * gsq, axis=0)
+  rank1 = ~rank2 & (lsq > jnp.finfo(g.dtype).tiny)
+  rank0 = ~rank2 & ~rank1
+  eye = jnp.broadcast_to(linalg.pad_batch(jnp.eye(2, dtype=g.dtype), 2, nb), (2, 2) + g.shape[2:])
+  normals = jnp.concatenate([perp, side[None], line[None], eye])
+  valid = jnp.concatenate([nonzero & rank2[None], rank1[None], rank1[None],
+                           jnp.broadcast_to(rank0[None], (2,) + rank0.shape)])
+  return _halfspaces_of(normals, z, valid)
 
 
 def facets_3d(z: Zonotope) -> HalfSpaces:
@@ -229,7 +370,7 @@ class Ray(NamedTuple):
   hit: jnp.ndarray
 
 
-def ray_lengths(h: HalfSpaces, directions: jnp.ndarray) -> Ray:
+def ray_lengths(h: HalfSpaces, directions: jnp.ndarray, *, lower_rank: bool = False) -> Ray:
   """Ray shooting from the origin along each row of ``directions`` (r, d): the largest z >= 0 with
   ``z * d`` in the polytope.
 
@@ -241,27 +382,45 @@ def ray_lengths(h: HalfSpaces, directions: jnp.ndarray) -> Ray:
   Args:
     h: H-representation of the polytope (K facets, any trailing batch).
     directions: (r, d, *batch) directions.
+    lower_rank: the polytope may be lower-dimensional (``facets(..., lower_rank=True)``): a ray
+      meets the two-sided planes of its hull at one z, where the upper and lower bounds agree but
+      for rounding, and a ray in such a plane is parallel to it but for rounding; both are decided
+      to ``1000 eps`` relative (``100 eps`` of the direction's length for parallel).
 
   Returns:
     A :class:`Ray` with (r, *batch) ``length`` and ``hit``.
   """
   nb = max(h.normals.ndim - 2, jnp.ndim(directions) - 2)
+  if h.offsets.shape[0] == 0:  # no half-space: nothing bounds a ray
+    shape = (jnp.shape(directions)[0],) + jnp.broadcast_shapes(h.offsets.shape[1:],
+                                                               jnp.shape(directions)[2:])
+    return Ray(jnp.zeros(shape, h.offsets.dtype), jnp.zeros(shape, bool))
   normals = linalg.pad_batch(h.normals, 2, nb)
   dirs = linalg.pad_batch(directions, 2, nb)
   ad = linalg.sum_leading(jnp.stack([dirs[:, None, c] * normals[None, :, c]
                                      for c in range(normals.shape[1])]))  # (r, K, *batch)
   valid = linalg.pad_batch(h.valid, 1, nb)[None]
   off = linalg.pad_batch(h.offsets, 1, nb)[None]
-  ahead = valid & (ad > 0)
-  behind = valid & (ad < 0)
-  level = valid & (ad == 0)
+  eps = jnp.finfo(ad.dtype).eps
+  if lower_rank:
+    dlen = jnp.sqrt(linalg.sum_leading(jnp.moveaxis(dirs * dirs, 1, 0)))[:, None]  # (r, 1, *b)
+    par = 100.0 * eps * dlen
+    scale = jnp.max(jnp.where(valid, jnp.abs(off), 0.0), axis=1, keepdims=True)
+    ahead, behind = valid & (ad > par), valid & (ad < -par)
+    level = valid & ~ahead & ~behind
+    level_ok = jnp.all(jnp.where(level, off >= -1000.0 * eps * scale, True), axis=1)
+  else:
+    ahead, behind, level = valid & (ad > 0), valid & (ad < 0), valid & (ad == 0)
+    level_ok = jnp.all(jnp.where(level, off >= 0, True), axis=1)
   inf = jnp.asarray(jnp.inf, ad.dtype)
   upper = jnp.min(jnp.where(ahead, off / jnp.where(ahead, ad, 1.0), inf), axis=1)
   lower = jnp.max(jnp.where(behind, off / jnp.where(behind, ad, 1.0), -inf), axis=1)
   lower = jnp.maximum(lower, 0.0)
-  level_ok = jnp.all(jnp.where(level, off >= 0, True), axis=1)
+  if lower_rank:
+    slack = 1000.0 * eps * (jnp.abs(upper) + jnp.abs(lower))
+    lower = lower - jnp.where(jnp.isfinite(slack), slack, 0.0)
   hit = jnp.isfinite(upper) & (upper >= lower) & level_ok
-  length = jnp.where(hit, jnp.where(jnp.isfinite(upper), upper, 0.0), 0.0)
+  length = jnp.where(hit, jnp.where(jnp.isfinite(upper), jnp.maximum(upper, 0.0), 0.0), 0.0)
   return Ray(length, hit)
 
 
@@ -284,6 +443,8 @@ def inscribed_radius(h: HalfSpaces) -> jnp.ndarray:
   Returns:
     Radius, shape (*batch).
   """
+  if h.offsets.shape[0] == 0:  # fewer than d-1 generators: a flat set
+    return jnp.zeros(h.offsets.shape[1:], h.offsets.dtype)
   inf = jnp.asarray(jnp.inf, h.offsets.dtype)
   r = jnp.min(jnp.where(h.valid, h.offsets, inf), axis=0)
   return jnp.where(jnp.isfinite(r), jnp.maximum(r, 0.0), 0.0)

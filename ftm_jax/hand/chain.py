@@ -1,10 +1,19 @@
 """Static, hashable descriptions of a hand's finger chains, and the assembly of a full ``qpos``.
 
-A compiled program needs to know, of each finger, only where its joints sit in ``qpos`` and ``qvel``,
-which body carries its fingertip and where on it; of the hand, the reference configuration and the
-hand frame. These are plain tuples here, so they can key programs in :mod:`ftm_jax.cache` and be
-closed over by them: two hands with the same chains share their compiled programs, whatever their
-coupling, force limits or link lengths (those are program arguments).
+A compiled program needs to know, of each finger, where its joints sit in ``qpos`` and ``qvel``,
+which body carries its fingertip and where on it, how its joints depend on its independent
+coordinates (:class:`JointCoupling`, from the MJCF's equality constraints) and which MJCF actuators
+and tendons drive it (:class:`Input`); of the hand, the reference configuration and the hand frame.
+These are plain tuples here, so they can key programs in :mod:`ftm_jax.cache` and be closed over by
+them: two hands with the same chains share their compiled programs, whatever their force limits or
+link lengths (those are program arguments).
+
+Coordinates. A finger has m joints ``q`` and ``k <= m`` independent coordinates ``u``: the joints that
+no equality constraint makes dependent, in chain order. ``q = q(u)`` (:meth:`JointCoupling.expand`)
+puts every dependent joint at its polynomial of another joint (``<equality><joint>``) or at its
+linear relation with the others (``<equality><tendon>`` between fixed tendons), and
+``S = dq/du`` maps velocities: the finger is assessed in u, with ``J S``, ``S^T M S`` and
+``S^T C`` (:mod:`ftm_jax.hand.kinematics`).
 """
 
 from __future__ import annotations
@@ -18,6 +27,91 @@ import numpy as np
 
 
 @dataclass(frozen=True)
+class Dependent:
+  """A joint that an equality constraint makes a function of the others.
+
+  ``q[joint] = offset + sum_i poly[i] * (q[source] - source_ref)**i + sum_(j, a) in linear: a q[j]``
+  (positions within the finger's joints; ``source`` -1 when there is no polynomial term): MuJoCo's
+  ``<equality><joint>`` (a quartic of the other joint about the reference configuration) and a
+  linear ``<equality><tendon>`` between fixed tendons, solved for one of its joints.
+
+  Attributes:
+    joint: position of the dependent joint.
+    source: position of the joint of the polynomial (-1: none).
+    poly: polynomial coefficients, constant term first.
+    offset: constant added (the dependent joint's reference position, for a joint equality).
+    source_ref: the source joint's reference position.
+    linear: ``(position, coefficient)`` pairs of a linear term.
+    origin: the MJCF equality it comes from (for messages).
+  """
+  joint: int
+  source: int
+  poly: tuple[float, ...]
+  offset: float = 0.0
+  source_ref: float = 0.0
+  linear: tuple[tuple[int, float], ...] = ()
+  origin: str = ""
+
+
+@dataclass(frozen=True)
+class JointCoupling:
+  """How a finger's m joints depend on its k independent coordinates.
+
+  Attributes:
+    free: positions (within the finger's joints) of the independent coordinates, in chain order.
+    dependent: the dependent joints, in an order where every term a joint depends on comes first.
+  """
+  free: tuple[int, ...]
+  dependent: tuple[Dependent, ...]
+
+  @property
+  def num_joints(self) -> int:
+    return len(self.free) + len(self.dependent)
+
+  def expand(self, u):
+    """The full joint configuration ``q(u)`` (m, *batch) of the independent coordinates u
+    (k, *batch) (traceable)."""
+    u = jnp.asarray(u)
+    q = [None] * self.num_joints
+    for i, pos in enumerate(self.free):
+      q[pos] = u[i]
+    for d in self.dependent:
+      val = jnp.zeros_like(u[0]) + d.offset
+      if d.source >= 0:
+        x = q[d.source] - d.source_ref
+        power = jnp.ones_like(u[0])
+        for c in d.poly:
+          val = val + c * power
+          power = power * x
+      for j, a in d.linear:
+        val = val + a * q[j]
+      q[d.joint] = val
+    return jnp.stack(q)
+
+  def reduce(self, q):
+    """The independent coordinates ``u`` (k, *batch) of a full configuration q (m, *batch)."""
+    return jnp.asarray(q)[np.asarray(self.free)]
+
+
+@dataclass(frozen=True)
+class Input:
+  """One actuated input of a finger, a column of its coupling matrix C (joint torque per unit input).
+
+  Attributes:
+    kind: ``"tendon"`` (an MJCF tendon pulled with force f >= 0 gives joint torque ``-gear ten_J^T f``:
+      flexion shortens a flexor, so its moment arms ``dL/dq`` are negative) or ``"joint"`` (a joint
+      actuator: torque ``gear f`` on that joint).
+    index: the MJCF tendon id (``"tendon"``) or the joint's position in the finger (``"joint"``).
+    gear: the actuator's gear (1 for a tendon named without an actuator).
+    name: the MJCF actuator's or tendon's name (for messages and reports).
+  """
+  kind: str
+  index: int
+  gear: float
+  name: str
+
+
+@dataclass(frozen=True)
 class FingerChain:
   """One finger's serial chain in a compiled MuJoCo model.
 
@@ -27,16 +121,38 @@ class FingerChain:
     dof_adr: indices of its joints in ``qvel`` (the Jacobian's columns).
     tip_body: id of the body the fingertip is fixed to.
     tip_offset: fingertip position in that body's frame (m).
+    coupling: how the joints depend on the independent coordinates; None: every joint independent.
+    inputs: the MJCF actuators and tendons whose moment arms make the coupling matrix C(q), one per
+      column; None: C is the spec's constant matrix.
+    passive: add the MJCF's passive joint torques (tendon and joint springs at zero velocity) to the
+      bias.
   """
   name: str
   qpos_adr: tuple[int, ...]
   dof_adr: tuple[int, ...]
   tip_body: int
   tip_offset: tuple[float, float, float]
+  coupling: JointCoupling | None = None
+  inputs: tuple[Input, ...] | None = None
+  passive: bool = False
 
   @property
   def num_joints(self) -> int:
     return len(self.qpos_adr)
+
+  @property
+  def num_coordinates(self) -> int:
+    """k: the independent coordinates (the joints, when no equality couples them)."""
+    return self.num_joints if self.coupling is None else len(self.coupling.free)
+
+  def expand(self, u):
+    """``q(u)``: the full joint configuration of the independent coordinates (identity if the
+    joints are independent)."""
+    return u if self.coupling is None else self.coupling.expand(u)
+
+  def reduce(self, q):
+    """The independent coordinates of a full joint configuration."""
+    return q if self.coupling is None else self.coupling.reduce(q)
 
   @property
   def stream(self) -> int:

@@ -1,9 +1,18 @@
-"""Fingertip positions, translational Jacobians and finger mass matrices from MuJoCo MJX.
+"""Fingertip positions, translational Jacobians, finger mass matrices, tendon moment arms and passive
+torques from MuJoCo MJX, in each finger's independent coordinates.
 
 Only the MJX steps the metrics need run: ``kinematics`` (body poses), ``com_pos`` (composite inertias
-and motion axes), ``crb`` and ``full_m`` (mass matrix), ``jac`` (point Jacobian), and, when gravity is
-asked for, ``com_vel`` and ``rne`` (the bias force at zero velocity is ``G(q)``). No collision
-detection, no constraint solve. Results are in the hand frame.
+and motion axes), ``crb`` and ``full_m`` (mass matrix), ``jac`` (point Jacobian); ``tendon`` (tendon
+lengths and their Jacobian ``ten_J``) when a finger is driven by MJCF tendons or has springs;
+``passive`` (``qfrc_passive`` at zero velocity: tendon and joint springs) when a finger has springs;
+and, when gravity is asked for, ``com_vel`` and ``rne`` (the bias force at zero velocity is
+``G(q)``). No collision detection, no constraint solve. Results are in the hand frame.
+
+A finger whose joints are coupled (:class:`~ftm_jax.hand.chain.JointCoupling`, ``q = q(u)``) is
+described in its k independent coordinates u with ``S = dq/du``: Jacobian ``J S``, mass matrix
+``S^T M S``, coupling ``S^T C(q)``, torques ``S^T tau``. The MJCF's inputs give
+``C(q)``: a tendon pulled with f >= 0 contributes the column ``-gear ten_J^T`` (joint torque
+``-ten_J^T f``), a joint actuator ``gear e_j``.
 
 Everything is a pure function of the MJX model and q, batched with ``jax.vmap`` and differentiable in
 q (and in the model's arrays, which the design optimisation uses).
@@ -27,18 +36,31 @@ from ftm_jax.hand.model import Hand
 
 
 class FingerKinematics(NamedTuple):
-  """Kinematics of one finger at one configuration, in the hand frame.
+  """Kinematics of one finger at one configuration, in the hand frame and in the finger's k
+  independent coordinates (its m joints when none is coupled).
 
   Attributes:
     tip: (3,) fingertip position (m).
-    jac: (3, m) translational Jacobian of the fingertip w.r.t. the finger's joints.
-    mass: (m, m) the finger's block of the joint-space mass matrix (kg m^2).
-    gravity: (m,) gravity torque ``G(q)`` (N m), or zeros when not asked for.
+    jac: (3, k) translational Jacobian of the fingertip w.r.t. the independent coordinates.
+    mass: (k, k) the finger's mass matrix in those coordinates (kg m^2).
+    gravity: (k,) gravity torque ``G(q)`` (N m), or zeros when not asked for.
+    coupling: (k, n) ``C(q)`` of the MJCF inputs (m), or None when the spec's constant C applies.
+    passive: (k,) passive torque ``qfrc_passive`` at zero velocity (N m: springs), or zeros.
   """
   tip: jnp.ndarray
   jac: jnp.ndarray
   mass: jnp.ndarray
   gravity: jnp.ndarray
+  coupling: jnp.ndarray | None = None
+  passive: jnp.ndarray | None = None
+
+  def bias(self, gravity: bool):
+    """The joint-torque bias the torque polytope is shifted by: ``G(q)`` (when ``gravity``) minus the
+    passive torque, or None when it is zero (paper footnote 3)."""
+    out = self.gravity if gravity else None
+    if self.passive is not None:
+      out = -self.passive if out is None else out - self.passive
+    return out
 
 
 def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotation, frame_origin,
@@ -61,6 +83,11 @@ def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotati
   d = mjx.make_data(mx).replace(qpos=qpos)
   d = mjx.kinematics(mx, d)
   d = mjx.com_pos(mx, d)
+  dtype = d.xpos.dtype
+  springs = any(f.passive for f in chains)
+  if springs or any(f.inputs is not None for f in chains):
+    d = mjx.tendon(mx, d)
+  passive = mjx.passive(mx, d).qfrc_passive if springs else None
   full = None
   if mass:
     d = mjx.crb(mx, d)
@@ -70,25 +97,53 @@ def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotati
     d = mjx.com_vel(mx, d)
     d = mjx.rne(mx, d)
     bias = d.qfrc_bias
-  rot = jnp.asarray(frame_rotation, d.xpos.dtype)
-  org = jnp.asarray(frame_origin, d.xpos.dtype)
+  rot = jnp.asarray(frame_rotation, dtype)
+  org = jnp.asarray(frame_origin, dtype)
   out = []
   for f in chains:
-    point = d.xpos[f.tip_body] + d.xmat[f.tip_body] @ jnp.asarray(f.tip_offset, d.xpos.dtype)
+    point = d.xpos[f.tip_body] + d.xmat[f.tip_body] @ jnp.asarray(f.tip_offset, dtype)
     jacp, _ = mjx.jac(mx, d, point, f.tip_body)  # (nv, 3)
     dof = np.asarray(f.dof_adr)
     m = len(dof)
     jw = jacp[dof, :].T
-    mm = full[np.ix_(dof, dof)] if mass else jnp.zeros((m, m), d.xpos.dtype)
-    g = bias[dof] if gravity else jnp.zeros((m,), d.xpos.dtype)
-    out.append(FingerKinematics(rot.T @ (point - org), rot.T @ jw, mm, g))
+    mm = full[np.ix_(dof, dof)] if mass else jnp.zeros((m, m), dtype)
+    g = bias[dof] if gravity else jnp.zeros((m,), dtype)
+    c = None if f.inputs is None else input_moments(f, ten_jacobian(d)[:, dof], dtype)
+    p = passive[dof] if f.passive else None
+    if f.coupling is not None:
+      qf = qpos[np.asarray(f.qpos_adr)]
+      s_mat = jax.jacfwd(f.coupling.expand)(f.coupling.reduce(qf))  # (m, k): dq/du
+      jw, mm, g = jw @ s_mat, s_mat.T @ mm @ s_mat, s_mat.T @ g
+      c = None if c is None else s_mat.T @ c
+      p = None if p is None else s_mat.T @ p
+    out.append(FingerKinematics(rot.T @ (point - org), rot.T @ jw, mm, g, c, p))
   return tuple(out)
+
+
+def ten_jacobian(d):
+  """The dense tendon Jacobian ``ten_J`` (ntendon, nv) of MJX data (after ``mjx.tendon``)."""
+  impl = getattr(d, "_impl", None)
+  return impl.ten_J if impl is not None and hasattr(impl, "ten_J") else d.ten_J
+
+
+def input_moments(chain: FingerChain, ten_j, dtype):
+  """The coupling matrix ``C(q)`` (m, n) of a chain's inputs from the tendon Jacobian restricted to
+  its dofs, ten_j (ntendon, m): ``-gear ten_J^T`` per tendon, ``gear e_j`` per joint actuator."""
+  m = ten_j.shape[1]
+  cols = []
+  for inp in chain.inputs:
+    if inp.kind == "tendon":
+      cols.append(-inp.gear * ten_j[inp.index])
+    else:
+      cols.append(jnp.zeros((m,), dtype).at[inp.index].set(inp.gear))
+  return jnp.stack(cols, axis=1).astype(dtype)
 
 
 def chain_kinematics(mx, frame: HandFrame, chains: tuple[FingerChain, ...], qs, *, mass: bool = True,
                      gravity: bool = False):
-  """:func:`kinematics_from_qpos` of per-finger configurations ``qs`` (one (m_f,) each), the other
-  joints at ``frame.qpos0``, results in the hand frame."""
+  """:func:`kinematics_from_qpos` of per-finger joint configurations ``qs`` (one (m_f,) each, every
+  joint of the finger, coupled ones included), the other joints at ``frame.qpos0``, results in the
+  hand frame and the fingers' independent coordinates."""
   qpos = assemble_qpos(frame, chains, qs, mx.body_pos.dtype)
   return kinematics_from_qpos(mx, qpos, chains, frame.rotation, frame.origin, mass=mass,
                               gravity=gravity)

@@ -18,6 +18,11 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import NamedTuple
 
+import math
+import warnings
+
+import mujoco
+
 from ftm_jax.errors import FtmError
 
 #: How every Git LFS pointer file begins (the LFS specification's first line).
@@ -120,3 +125,61 @@ def check_mesh_files(mjcf) -> None:
   if bad:
     more = f" ({len(bad) - 1} more mesh file(s) like it)" if len(bad) > 1 else ""
     raise FtmError(bad[0].describe() + more, source=mjcf, field="mesh")
+
+
+class MeshFileWarning(UserWarning):
+  """An MJCF model was loaded without the mesh geoms whose files are missing or are LFS pointers."""
+
+
+def compile_model(mjcf, *, source=None) -> tuple[mujoco.MjModel, list[MeshFileProblem]]:
+  """Compile an MJCF model; meshes whose files are missing or are Git LFS pointers are left out.
+
+  Such a mesh, and every geom that uses it, is removed before compiling (through ``mujoco.MjSpec``)
+  and a :class:`MeshFileWarning` names them, unless a body's mass or inertia depends on one of those
+  geoms (the body has no ``<inertial>`` and the geom has mass or density): then the model cannot
+  be assessed as its author made it, and an error names the body and the mesh.
+
+  Args:
+    mjcf: the MJCF (or URDF) file.
+    source: the file to name in messages (default: the MJCF).
+
+  Returns:
+    ``(model, problems)``: the compiled model and the meshes left out.
+
+  Raises:
+    FtmError: a body's mass depends on a left-out mesh, or MuJoCo cannot load the model.
+  """
+  mjcf = Path(mjcf)
+  where = source or mjcf
+  bad = mesh_file_problems(mjcf)
+  try:
+    if not bad:
+      return mujoco.MjModel.from_xml_path(str(mjcf)), []
+    spec = mujoco.MjSpec.from_file(str(mjcf))
+    names = {b.mesh for b in bad}
+    for geom in list(spec.geoms):
+      if geom.type != mujoco.mjtGeom.mjGEOM_MESH or geom.meshname not in names:
+        continue
+      body = geom.parent
+      mass = geom.mass if not math.isnan(geom.mass) else None
+      weighs = (mass is not None and mass > 0) or (mass is None and geom.density > 0)
+      if weighs and not body.explicitinertial:
+        problem = next(b for b in bad if b.mesh == geom.meshname)
+        raise FtmError(f"body {body.name!r} takes its mass from mesh {geom.meshname!r}, and "
+                       f"{problem.file} is {'a Git LFS pointer' if problem.problem == 'lfs-pointer' else 'missing'}: "
+                       "its inertia cannot be computed (fetch the mesh, or give the body an "
+                       "<inertial>)", source=where, field="mesh")
+      spec.delete(geom)
+    for mesh in list(spec.meshes):
+      if mesh.name in names or Path(mesh.file).stem in names:
+        spec.delete(mesh)
+    model = spec.compile()
+  except FtmError:
+    raise
+  except Exception as e:  # mujoco raises ValueError with the parser's message
+    raise FtmError(f"MuJoCo cannot load the MJCF {mjcf}: {e}", source=where, field="mjcf") from None
+  warnings.warn(f"{where}: loaded without {len(bad)} mesh(es) whose files cannot be used ("
+                + "; ".join(b.describe() for b in bad[:3]) + (" ..." if len(bad) > 3 else "")
+                + "): their geoms are left out (none carries a body's mass)", MeshFileWarning,
+                stacklevel=3)
+  return model, bad

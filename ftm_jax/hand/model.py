@@ -7,8 +7,10 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import importlib.resources
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,8 +20,9 @@ import numpy as np
 
 from ftm_jax import cache
 from ftm_jax.errors import FtmError
+from ftm_jax.hand import actuation, mjcf
 from ftm_jax.hand.chain import FingerChain, HandFrame
-from ftm_jax.hand.mjcf_assets import check_mesh_files
+from ftm_jax.hand.mjcf_assets import compile_model
 from ftm_jax.hand.mjx_import import mjx
 from ftm_jax.hand.spec_file import FingerEntry, HandSpecFile, read_spec
 from ftm_jax.metrics.spec import FingerSpec
@@ -291,25 +294,107 @@ def _build_finger(m, entry: FingerEntry, path) -> Finger:
     bad = [entry.joints[k] for k in np.flatnonzero(~limited)]
     raise FtmError(f"joint(s) {bad} have no range in the MJCF; give q_min and q_max", source=path,
                    finger=name, field="q_min")
-  f_min, f_max = entry.f_min, entry.f_max
-  if entry.actuation == "torque" and entry.torque_from == "actuators":
-    f_min, f_max = _actuator_torque_limits(m, jids, path, name)
-  try:
-    spec = FingerSpec(entry.coupling, f_min, f_max, entry.fmv, entry.directions, entry.weights,
-                      q_min, q_max, actuation=entry.actuation, name=name, source=path,
-                      constraints=getattr(entry, "constraints", None))
-  except FtmError as e:
-    if entry.actuation != "torque":
-      raise
-    raise _in_torque_words(e, entry) from None
   chain = FingerChain(name=name, qpos_adr=tuple(int(m.jnt_qposadr[j]) for j in jids),
                       dof_adr=tuple(int(m.jnt_dofadr[j]) for j in jids), tip_body=int(tip_body),
                       tip_offset=tuple(float(x) for x in np.asarray(tip_offset, np.float64)))
+  coupling = mjcf.joint_coupling(m, jids, source=path, finger=name) if entry.equalities else None
+  if entry.inputs is None:
+    if coupling is not None:
+      raise FtmError(f"the MJCF couples this finger's joints ({coupling.dependent[0].origin}), "
+                     "but a constant coupling matrix is written for independent joints: take the "
+                     "moment arms from the MJCF (coupling = \"mjcf\", or tendons = [...]), or "
+                     "set equalities = false to assess the joints as independent", source=path,
+                     finger=name, field="coupling")
+    f_min, f_max = entry.f_min, entry.f_max
+    if entry.actuation == "torque" and entry.torque_from == "actuators":
+      f_min, f_max = _actuator_torque_limits(m, jids, path, name)
+    try:
+      spec = FingerSpec(entry.coupling, f_min, f_max, entry.fmv, entry.directions, entry.weights,
+                        q_min, q_max, actuation=entry.actuation, name=name, source=path,
+                        constraints=getattr(entry, "constraints", None))
+    except FtmError as e:
+      if entry.actuation != "torque":
+        raise
+      raise _in_torque_words(e, entry) from None
+    return Finger(name=name, joint_names=entry.joints, spec=spec, chain=chain)
+  return _mjcf_finger(m, entry, jids, chain, coupling, q_min, q_max, path)
+
+
+def _reference_configurations(m, jids, q_min, q_max, coupling):
+  """Full configurations (qpos0 elsewhere) at 1/4, 1/2 and 3/4 of the finger's free ranges."""
+  out = []
+  for t in (0.5, 0.25, 0.75):
+    qf = np.asarray(q_min + t * (np.asarray(q_max) - np.asarray(q_min)), np.float64)
+    if coupling is not None:
+      qf = np.asarray(coupling.expand(qf[np.asarray(coupling.free)]), np.float64)
+    qpos = np.array(m.qpos0, np.float64)
+    qpos[[int(m.jnt_qposadr[j]) for j in jids]] = qf
+    out.append(qpos)
+  return out
+
+
+def reference_coupling(m, chain: FingerChain, qpos) -> np.ndarray:
+  """``S^T C(q)`` (k, n) of a chain's MJCF inputs at a full configuration, from MuJoCo's C API."""
+  d = mujoco.MjData(m)
+  d.qpos[:] = qpos
+  mujoco.mj_kinematics(m, d)
+  mujoco.mj_comPos(m, d)
+  mujoco.mj_tendon(m, d)
+  dense = np.zeros((m.ntendon, m.nv))
+  mujoco.mju_sparse2dense(dense, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+  dof = list(chain.dof_adr)
+  cols = []
+  for inp in chain.inputs:
+    if inp.kind == "tendon":
+      cols.append(-inp.gear * dense[inp.index, dof])
+    else:
+      cols.append(inp.gear * np.eye(len(dof))[inp.index])
+  c = np.stack(cols, axis=1)
+  if chain.coupling is None:
+    return c
+  qf = np.asarray(qpos)[list(chain.qpos_adr)]
+  s_mat = np.asarray(jax.jacfwd(chain.coupling.expand)(
+      np.asarray(chain.coupling.reduce(qf), np.float64)), np.float64)
+  return s_mat.T @ c
+
+
+def _mjcf_finger(m, entry, jids, chain, coupling, q_min, q_max, path) -> Finger:
+  """A finger whose coupling matrix C(q) comes from the MJCF's tendons and actuators."""
+  name = entry.name
+  samples = _reference_configurations(m, jids, q_min, q_max, coupling)
+  inputs, limits = mjcf.inputs(m, jids, mode=entry.inputs, tendons=entry.tendons,
+                               actuators=entry.actuators, samples=samples, source=path,
+                               finger=name)
+  n = len(inputs)
+  bounds = {}
+  for key, given, mj in (("f_min", entry.f_min, limits.lower), ("f_max", entry.f_max, limits.upper)):
+    if given is not None:
+      v = np.asarray(given, np.float64).reshape(-1)
+      if v.size not in (1, n):
+        raise FtmError(f"expected a number or {n} numbers (one per input: "
+                       f"{[i.name for i in inputs]}), got {v.size}", source=path, finger=name,
+                       field=key)
+      bounds[key] = np.broadcast_to(v, (n,)).copy()
+    else:
+      missing = [inputs[i].name for i in np.flatnonzero(np.isnan(mj))]
+      if missing:
+        raise FtmError(f"the MJCF gives no force limits for input(s) {missing} (no forcerange, "
+                       f"no actuatorfrcrange): give {key} in the spec (N; N m for a joint "
+                       "actuator)", source=path, finger=name, field=key)
+      bounds[key] = np.asarray(mj, np.float64)
+  passive = entry.passive if entry.passive is not None else mjcf.has_springs(m, jids, inputs,
+                                                                                samples)
+  chain = dataclasses.replace(chain, coupling=coupling, inputs=inputs, passive=bool(passive))
+  c_ref = reference_coupling(m, chain, samples[0])
+  spec = FingerSpec(c_ref, bounds["f_min"], bounds["f_max"], entry.fmv, entry.directions,
+                    entry.weights, q_min, q_max, actuation="mjcf", name=name, source=path)
   return Finger(name=name, joint_names=entry.joints, spec=spec, chain=chain)
 
 
 def compile_mjcf(mjcf, spec_path=None) -> mujoco.MjModel:
-  """Compile an MJCF file with MuJoCo, after checking its mesh files (:mod:`.mjcf_assets`).
+  """Compile an MJCF file with MuJoCo; meshes whose files are missing or are Git LFS pointers are
+  left out with a warning unless a body's mass depends on them
+  (:func:`ftm_jax.hand.mjcf_assets.compile_model`).
 
   Args:
     mjcf: the MJCF file.
@@ -319,15 +404,10 @@ def compile_mjcf(mjcf, spec_path=None) -> mujoco.MjModel:
     The compiled model.
 
   Raises:
-    FtmError: a mesh file missing or a Git LFS pointer (naming the MJCF, the mesh and the file), or
+    FtmError: a body's mass depends on an unusable mesh (naming the body and the mesh), or
       MuJoCo's own message.
   """
-  check_mesh_files(mjcf)
-  try:
-    return mujoco.MjModel.from_xml_path(str(mjcf))
-  except Exception as e:  # mujoco raises ValueError with the parser's message
-    raise FtmError(f"MuJoCo cannot load the MJCF {mjcf}: {e}", source=spec_path or mjcf,
-                   field="mjcf") from None
+  return compile_model(mjcf, source=spec_path or mjcf)[0]
 
 
 def hand_from_spec(spec: HandSpecFile) -> Hand:
@@ -361,6 +441,11 @@ def hand_from_spec(spec: HandSpecFile) -> Hand:
     rb, pb = d.xmat[bid].reshape(3, 3).copy(), d.xpos[bid].copy()
   else:
     rb, pb = np.eye(3), np.zeros(3)
+  for f in fingers.values():  # an MJCF's actuation is assessed as it is: said plainly
+    text = actuation.warning_text(actuation.actuation_report(f)) if f.spec.actuation == "mjcf" \
+        else None
+    if text:
+      warnings.warn(f"{spec.path}: {text}", actuation.UnderactuatedWarning, stacklevel=3)
   return Hand(name=spec.name, source=spec.path, mjcf=spec.mjcf, mj_model=m, fingers=fingers,
               frame_rotation=rb @ spec.frame_rotation, frame_origin=rb @ spec.frame_origin + pb,
               qpos0=np.array(m.qpos0, dtype=np.float64),

@@ -60,6 +60,7 @@ SCHEMA = 1
 FINGER_KEYS = {
     "joints", "tip", "coupling", "moment_arm", "f_min", "f_max", "fmv", "directions", "weights",
     "q_min", "q_max", "actuation", "torque_min", "torque_max", "torque_from", "constraints",
+    "tendons", "actuators", "passive", "equalities",
 }
 TOP_KEYS = {"schema", "name", "mjcf", "frame", "defaults", "fingers", "description"}
 TIP_KEYS = {"site", "body", "offset"}
@@ -89,6 +90,11 @@ class FingerEntry:
   actuation: str
   torque_from: str | None
   constraints: tuple | None = None  # (A (k, n), b (k,)): rows A f <= b, or None
+  inputs: str | None = None  # "mjcf" (every MJCF actuator on the finger) or "named"; None: constant C
+  tendons: tuple[str, ...] = ()  # "named": the MJCF tendons that drive the finger
+  actuators: tuple[str, ...] = ()  # "named": the MJCF actuators that drive it
+  passive: bool | None = None  # add the MJCF's spring torques to the bias (None: if it has springs)
+  equalities: bool = True  # apply the MJCF's equality constraints among the finger's joints
 
 
 @dataclass(frozen=True)
@@ -262,9 +268,24 @@ def _finger(name, table, defaults, path) -> FingerEntry:
   m = len(joints)
   coupling, torque_from = None, None
   f_min, f_max = merged.get("f_min"), merged.get("f_max")
-  if actuation == "tendon":
+  inputs, tendons, actuators = _mjcf_inputs(merged, path, name)
+  passive = merged.get("passive")
+  if passive is not None and not isinstance(passive, bool):
+    raise _err(f"expected true or false, got {passive!r}", path, name, "passive")
+  equalities = merged.get("equalities", True)
+  if not isinstance(equalities, bool):
+    raise _err(f"expected true or false, got {equalities!r}", path, name, "equalities")
+  if inputs is not None:
+    if actuation != "tendon":
+      raise _err("MJCF inputs (coupling = \"mjcf\", tendons, actuators) are for tendon-driven "
+                 "fingers; remove actuation", path, name, "actuation")
+    for key in ("moment_arm", "constraints", "torque_min", "torque_max", "torque_from"):
+      if key in table:
+        raise _err("does not apply when the moment arms come from the MJCF", path, name, key)
+  elif actuation == "tendon":
     if "coupling" not in merged:
-      raise _err("is required for a tendon-driven finger", path, name, "coupling")
+      raise _err("is required for a tendon-driven finger (a matrix, a preset, or \"mjcf\" for "
+                 "the MJCF's actuators and tendons)", path, name, "coupling")
     c = merged["coupling"]
     if isinstance(c, str):
       if c not in presets.COUPLINGS:
@@ -285,7 +306,7 @@ def _finger(name, table, defaults, path) -> FingerEntry:
         raise _err("is required for a tendon-driven finger", path, name, key)
     f_min = _limits(f_min, path, name, "f_min")
     f_max = _limits(f_max, path, name, "f_max")
-  else:
+  elif actuation == "torque":
     torque_from = merged.get("torque_from")
     if torque_from is not None and torque_from != "actuators":
       raise _err(f"expected \"actuators\", got {torque_from!r}", path, name, "torque_from")
@@ -308,12 +329,44 @@ def _finger(name, table, defaults, path) -> FingerEntry:
   q_min = _array(merged["q_min"], path, name, "q_min", shape=(m,)) if "q_min" in merged else None
   q_max = _array(merged["q_max"], path, name, "q_max", shape=(m,)) if "q_max" in merged else None
   constraints = (_constraints(merged["constraints"], coupling.shape[1], path, name)
-                 if "constraints" in merged else None)
+                 if "constraints" in merged and coupling is not None else None)
+  if inputs is not None:  # numbers; their count is checked against the MJCF's inputs
+    f_min = None if f_min is None else _limits(f_min, path, name, "f_min")
+    f_max = None if f_max is None else _limits(f_max, path, name, "f_max")
   return FingerEntry(
       name=name, joints=tuple(joints), tip_site=tip.get("site"), tip_body=tip.get("body"),
       tip_offset=offset, coupling=coupling, f_min=f_min, f_max=f_max, fmv=fmv, directions=d,
       weights=w, q_min=q_min, q_max=q_max, actuation=actuation, torque_from=torque_from,
-      constraints=constraints)
+      constraints=constraints, inputs=inputs, tendons=tendons, actuators=actuators,
+      passive=passive, equalities=equalities)
+
+
+def _names(value, path, finger, fld):
+  if (not isinstance(value, list) or not value
+      or not all(isinstance(v, str) and v for v in value)):
+    raise _err(f"expected a non-empty list of MJCF names, got {value!r}", path, finger, fld)
+  if len(set(value)) != len(value):
+    raise _err("a name is listed twice", path, finger, fld)
+  return tuple(value)
+
+
+def _mjcf_inputs(merged, path, finger):
+  """``(mode, tendons, actuators)``: ``coupling = "mjcf"`` -> ("mjcf", (), ()); ``tendons`` and/or
+  ``actuators`` lists -> ("named", ...); else (None, (), ())."""
+  named = [k for k in ("tendons", "actuators") if k in merged]
+  if merged.get("coupling") == "mjcf":
+    if named:
+      raise _err(f"coupling = \"mjcf\" takes every MJCF actuator on the finger; remove {named} or "
+                 "the coupling", path, finger, named[0])
+    return "mjcf", (), ()
+  if not named:
+    return None, (), ()
+  if "coupling" in merged:
+    raise _err("give either a coupling matrix or the MJCF's tendons/actuators, not both", path,
+               finger, "coupling")
+  tendons = _names(merged["tendons"], path, finger, "tendons") if "tendons" in merged else ()
+  actuators = _names(merged["actuators"], path, finger, "actuators") if "actuators" in merged else ()
+  return "named", tendons, actuators
 
 
 def read_spec(path) -> HandSpecFile:

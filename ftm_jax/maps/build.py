@@ -20,6 +20,7 @@ import numpy as np
 
 from ftm_jax import cache
 from ftm_jax.errors import FtmError
+from ftm_jax.hand import actuation
 from ftm_jax.hand.kinematics import chain_kinematics
 from ftm_jax.hand.model import Hand
 from ftm_jax.maps import candidates as cand
@@ -190,6 +191,7 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
     raise FtmError(f"must be positive, got {chunk_size}", field="chunk_size")
   settings = refine_mod.refine_settings(refine)
   names = resolve_fingers(hand, finger)
+  actuation.check_model_supported(hand, names, model)
   key = jax.random.key(0) if key is None else key
   k_bounds, k_run = jax.random.split(key)
   t0 = time.perf_counter()

@@ -105,18 +105,36 @@ def evaluate(mx, frame: HandFrame, chains: tuple[FingerChain, ...], specs, qs, *
   """
   kins = jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=True,
                                               gravity=gravity))(*qs)
-  return tuple((k.tip, composite.assess_batch(spec, k.jac, k.mass, q,
-                                              bias=k.gravity if gravity else None, model=model))
+  return tuple((k.tip, composite.assess_batch(spec, k.jac, k.mass, q, bias=k.bias(gravity),
+                                              model=model, coupling=k.coupling))
                for spec, q, k in zip(specs, qs, kins))
+
+
+def coordinate_limits(chain: FingerChain, spec):
+  """``(lo, hi)`` (k,) of a finger's independent coordinates: its free joints' limits."""
+  lo, hi = jnp.asarray(spec.q_min), jnp.asarray(spec.q_max)
+  if chain.coupling is None:
+    return lo, hi
+  free = np.asarray(chain.coupling.free)
+  return lo[free], hi[free]
+
+
+def within_limits(q, spec):
+  """(B,) the configurations (B, m) with every joint within its limits (a coupled joint may leave
+  its range where the coordinates it follows do not)."""
+  lo, hi = jnp.asarray(spec.q_min, q.dtype), jnp.asarray(spec.q_max, q.dtype)
+  tol = 1e-6 * (hi - lo)
+  return jnp.all((q >= lo - tol) & (q <= hi + tol), axis=-1)
 
 
 def sample_configurations(key, start, count: int, chains, specs, dtype):
   """Candidate configurations ``start .. start+count-1`` of every finger.
 
-  Each finger has its own stream: the shifted R_d sequence in its own joint dimension, with the
-  shift drawn from ``key`` folded with the finger's name (:func:`ftm_jax.hand.chain.finger_key`),
-  scaled into its joint limits. So a finger's candidates, and hence its map, are the same whichever
-  other fingers are built with it.
+  Each finger has its own stream: the shifted R_d sequence in the dimension of its independent
+  coordinates, with the shift drawn from ``key`` folded with the finger's name
+  (:func:`ftm_jax.hand.chain.finger_key`), scaled into those coordinates' limits and expanded to
+  all its joints (:meth:`ftm_jax.hand.chain.FingerChain.expand`). So a finger's candidates, and
+  hence its map, are the same whichever other fingers are built with it.
 
   Args:
     key: PRNG key.
@@ -127,13 +145,14 @@ def sample_configurations(key, start, count: int, chains, specs, dtype):
     dtype: float dtype.
 
   Returns:
-    One (count, m_f) array per finger.
+    One (count, m_f) array of full joint configurations per finger.
   """
   out = []
   for chain, spec in zip(chains, specs):
-    u = sampling.rd_points(finger_key(key, chain), start, count, chain.num_joints, dtype)
-    out.append(jax.vmap(sampling.configurations, in_axes=(0, None, None))(u, spec.q_min,
-                                                                          spec.q_max))
+    u = sampling.rd_points(finger_key(key, chain), start, count, chain.num_coordinates, dtype)
+    lo, hi = coordinate_limits(chain, spec)
+    coords = jax.vmap(sampling.configurations, in_axes=(0, None, None))(u, lo, hi)
+    out.append(coords if chain.coupling is None else jax.vmap(chain.expand)(coords))
   return out
 
 
@@ -178,9 +197,13 @@ def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, so
 
           def step(_, qs):
             kins = jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=False))(*qs)
-            return [jax.vmap(dls_step, in_axes=(0, 0, 0, None, None))(k.jac, g - k.tip, q,
-                                                                      s.q_min, s.q_max)
-                    for k, g, q, s in zip(kins, goals, qs, specs)]
+            out = []
+            for k, g, q, s, ch in zip(kins, goals, qs, specs, chains):  # DLS in the coordinates
+              lo, hi = coordinate_limits(ch, s)
+              u = jax.vmap(dls_step, in_axes=(0, 0, 0, None, None))(k.jac, g - k.tip,
+                                                                    jax.vmap(ch.reduce)(q), lo, hi)
+              out.append(jax.vmap(ch.expand)(u))
+            return out
           qs = jax.lax.fori_loop(0, source.iterations, step, qs)
         else:
           live = item < source.count
@@ -188,14 +211,15 @@ def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, so
         new = []
         for f, (st, shape, g, q, (tip, a)) in enumerate(zip(states, shapes, grids, qs, res)):
           flat, inside = voxel_index(tip, g.origin, g.voxel_size, shape)
+          legal = within_limits(q, specs[f])
           if ik:
             goal_flat, _ = voxel_index(goals[f], g.origin, g.voxel_size, shape)
             asked = live & targets[f][1][ti]
-            ok = asked & inside & (flat == goal_flat)  # converged into the target voxel
+            ok = asked & legal & inside & (flat == goal_flat)  # converged into the target voxel
             st = selection.account(st, a.radius, ok, asked & ~ok)
           else:
-            ok = live & inside
-            st = selection.account(st, a.radius, live, live & ~inside)
+            ok = live & legal & inside
+            st = selection.account(st, a.radius, live & legal, live & legal & ~inside)
           new.append(selection.update_state(st, flat, ok, q, a))
         if progress is not None:
           jax.debug.callback(progress, c + 1, n_chunks)

@@ -34,6 +34,7 @@ from ftm_jax import cache
 from ftm_jax.errors import FtmError
 from ftm_jax.hand.ik import clamped_step
 from ftm_jax.hand.kinematics import chain_kinematics
+from ftm_jax.maps.candidates import coordinate_limits
 from ftm_jax.maps.grid import voxel_ijk
 from ftm_jax.metrics import composite, dynamic
 
@@ -138,7 +139,7 @@ def _program(frame, chain, num_targets: int, shape, *, damping: float, max_step:
     safe = jnp.clip(idx, 0, jnp.asarray(shape_np) - 1)
     reach = inside & reach_table[safe[:, 0], safe[:, 1], safe[:, 2]]
     stored = jnp.where(reach[:, None], q_table[safe[:, 0], safe[:, 1], safe[:, 2]], 0.0).astype(dt)
-    q_min, q_max = jnp.asarray(spec.q_min, dt), jnp.asarray(spec.q_max, dt)
+    u_min, u_max = (x.astype(dt) for x in coordinate_limits(chain, spec))
 
     def evaluate(q):  # tip error and Jacobian only: the mass matrix would triple the cost
       k = jax.vmap(lambda qq: kin(mx, qq, False))(q)
@@ -156,8 +157,9 @@ def _program(frame, chain, num_targets: int, shape, *, damping: float, max_step:
       pick = lambda new, old: jnp.where(ok.reshape(ok.shape + (1,) * (new.ndim - 1)), new, old)
       best, e_best, jac_best = pick(cand, best), pick(e_c, e_best), pick(jac_c, jac_best)
       lam = jnp.clip(jnp.where(ok, lam / 3.0, lam * 4.0), damping * 1e-2, LAMBDA_MAX)
-      cand = jax.vmap(lambda j, ee, qq, la: clamped_step(j, ee, qq, q_min, q_max, la,
-                                                        max_step))(jac_best, e_best, best, lam)
+      # a step of the independent coordinates (the joints, unless the MJCF couples some)
+      cand = jax.vmap(lambda j, ee, qq, la: chain.expand(clamped_step(
+          j, ee, chain.reduce(qq), u_min, u_max, la, max_step)))(jac_best, e_best, best, lam)
       cand = jnp.where(reach[:, None], cand, stored)  # unreachable targets keep the stored zeros
       return i + 1, best, e_best, jac_best, cand, lam, gain
 
@@ -173,14 +175,14 @@ def _program(frame, chain, num_targets: int, shape, *, damping: float, max_step:
     # Trip 0 evaluates the stored pose (always accepted against an infinite error), trips
     # 1..iterations the DLS candidates; then the full kinematics (mass, gravity) at the best pose.
     e_inf = jnp.full_like(targets, jnp.inf)
-    jac0 = jnp.zeros(stored.shape[:1] + (3,) + stored.shape[1:], dt)
+    jac0 = jnp.zeros(stored.shape[:1] + (3, chain.num_coordinates), dt)
     lam0 = jnp.full(stored.shape[:1], damping, dt)
     init = (jnp.zeros((), jnp.int32), stored, e_inf, jac0, stored, lam0,
             jnp.full(stored.shape[:1], jnp.inf, dt))
     steps, q = jax.lax.while_loop(active, step, init)[:2]
     k = jax.vmap(lambda qq: kin(mx, qq, True))(q)
-    a = composite.assess_batch(spec, k.jac, k.mass, q, bias=k.gravity if gravity else None,
-                               model=model)
+    a = composite.assess_batch(spec, k.jac, k.mass, q, bias=k.bias(gravity), model=model,
+                               coupling=k.coupling)
     err = jnp.sqrt(jnp.sum((k.tip - targets) ** 2, axis=-1))
     dmi = dynamic.dynamic_manipulability_index(a.radius, r_max.astype(dt))
     zero = lambda x: jnp.where(reach.reshape(reach.shape + (1,) * (x.ndim - 1)), x, 0.0)

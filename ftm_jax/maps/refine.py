@@ -55,6 +55,7 @@ from ftm_jax.hand.chain import FingerChain, HandFrame
 from ftm_jax.hand.ik import nullspace_basis, refine_step
 from ftm_jax.hand.kinematics import chain_kinematics
 from ftm_jax.hand.model import Hand
+from ftm_jax.maps.candidates import coordinate_limits
 from ftm_jax.maps.ftm_map import FtmMap
 from ftm_jax.maps.grid import voxel_ijk
 from ftm_jax.metrics import composite, dynamic
@@ -203,21 +204,26 @@ def _refine_program(frame: HandFrame, chains: tuple[FingerChain, ...], *, iterat
                     model: str, gravity: bool, derivative: str):
   """``run(mx, specs, params, items) -> tuple[_Best]`` (leading axes: chunks, chunk).
 
-  ``derivative="jvp"``: ``jax.linearize`` of the MJX kinematics, then the JVP of ``log(JLI R FI)``
-  along each vector of an orthonormal nullspace basis U (one for a 4-joint finger, two for a 5-joint
-  one): ``N grad = U (U^T grad)`` exactly, at ``m - 3`` forward-mode passes (a reverse pass gives the
-  same vector but compiles ~1.6x slower).
-  ``derivative="central"``: central differences of ``log(JLI R FI)`` along every joint (``2 m``
-  extra forward evaluations in one batch), then ``N grad`` with N from the Jacobian at q. No
-  derivative program through MJX: it compiles ~3x faster, runs ~2x slower.
+  Every finger is refined in its k independent coordinates u (its joints, unless the MJCF couples
+  some): the configuration is ``q(u)``, the nullspace is that of the (3, k) Jacobian ``J S``.
+  ``derivative="jvp"``: one ``jax.linearize`` of u -> (kinematics, log(JLI R FI)), then its JVP
+  along each vector of an orthonormal nullspace basis U (one for a 4-coordinate finger, two for a
+  5-coordinate one): ``N grad = U (U^T grad)`` exactly, at ``k - 3`` forward-mode passes (a reverse
+  pass gives the same vector but compiles ~1.6x slower).
+  ``derivative="central"``: central differences of ``log(JLI R FI)`` along every coordinate
+  (``2 k`` extra forward evaluations in one batch), then ``N grad`` with N from the Jacobian at u.
+  No derivative program through MJX: it compiles ~3x faster, runs ~2x slower.
   """
-  dims = tuple(c.num_joints for c in chains)
-  m_max = max(dims)
-  k_max = max(m - 3 for m in dims)
+  dims = tuple(c.num_coordinates for c in chains)
+  k_max = max(dims)
+  null_max = max(max(k - 3 for k in dims), 1)
 
   def kin_batch(mx, qs):
     return jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=True,
                                                 gravity=gravity))(*qs)
+
+  def expand(us):
+    return tuple(jax.vmap(ch.expand)(u) for ch, u in zip(chains, us))
 
   def inside(tip, it):
     return jnp.all(voxel_ijk(tip, it.origin, it.voxel) == it.index, axis=-1) & it.live
@@ -226,57 +232,62 @@ def _refine_program(frame: HandFrame, chains: tuple[FingerChain, ...], *, iterat
     dtype = mx.body_pos.dtype
     tiny = jnp.asarray(jnp.finfo(dtype).tiny, dtype)
 
-    def assess(spec, jac, mass, q, bias):
-      return composite.assess_batch(spec, jac, mass, q, bias=bias if gravity else None,
-                                    model=model)
+    def assess_all(qs, kins):
+      return [composite.assess_batch(spec, kin.jac, kin.mass, q, bias=kin.bias(gravity),
+                                     model=model, coupling=kin.coupling)
+              for spec, q, kin in zip(specs, qs, kins)]
 
-    def log_score(spec, jac, mass, q, bias):
-      return jnp.log(jnp.maximum(assess(spec, jac, mass, q, bias).score(), tiny))
+    def log_scores(assessed):
+      return tuple(jnp.log(jnp.maximum(a.score(), tiny)) for a in assessed)
 
-    def ascent_jvp(qs):
-      """Per finger: (tip, jac, Assessment, N grad) at qs, forward mode."""
-      kins, lin = jax.linearize(lambda *q: kin_batch(mx, q), *qs)
-      bases = [jax.vmap(nullspace_basis)(kin.jac) for kin in kins]  # (B, m, m-3)
-      pad = [jnp.concatenate([b, jnp.zeros(b.shape[:2] + (k_max - b.shape[2],), dtype)], axis=2)
-             for b in bases]
-      tangents = tuple(jnp.moveaxis(b, 2, 0) for b in pad)  # (K, B, m) per finger
-      dkins = jax.vmap(lin)(*tangents)
+    def ascent_jvp(us):
+      """Per finger: (tip, jac, Assessment, N grad) at us, forward mode."""
+      def primal(*us):
+        qs = expand(us)
+        kins = kin_batch(mx, qs)
+        assessed = assess_all(qs, kins)
+        return (tuple((k.tip, k.jac) for k in kins), tuple(assessed), log_scores(assessed))
+      (geo, assessed, _), lin = jax.linearize(primal, *us)
+      bases = [jax.vmap(nullspace_basis)(jac) if jac.shape[-1] > 3 else None for _, jac in geo]
+      tangents = []
+      for u, basis in zip(us, bases):  # (K, B, k) per finger, zero-padded to K = null_max
+        t = jnp.zeros((null_max,) + u.shape, dtype)
+        if basis is not None:
+          t = t.at[:basis.shape[2]].set(jnp.moveaxis(basis, 2, 0))
+        tangents.append(t)
+      slopes = jax.vmap(lin)(*tangents)[2]  # (K, B) per finger: U^T grad
       out = []
-      for f, (spec, q, kin, basis, t, dk) in enumerate(zip(specs, qs, kins, bases, tangents,
-                                                           dkins)):
-        kf = dims[f] - 3
-        prim = (kin.jac, kin.mass, q, kin.gravity)
-        fn = lambda j, mm, qq, g, spec=spec: log_score(spec, j, mm, qq, g)
-        along = lambda tj, tm, tq, tg, prim=prim, fn=fn: jax.jvp(fn, prim, (tj, tm, tq, tg))[1]
-        slopes = jax.vmap(along)(dk.jac[:kf], dk.mass[:kf], t[:kf], dk.gravity[:kf])  # (kf, B)
-        out.append((kin.tip, kin.jac, assess(spec, *prim),
-                    jnp.einsum("bmk,kb->bm", basis, slopes)))  # N grad = U U^T grad
+      for (tip, jac), a, basis, sl in zip(geo, assessed, bases, slopes):
+        ascent = (jnp.zeros(jac.shape[:1] + jac.shape[2:], dtype) if basis is None else
+                  jnp.einsum("bmk,kb->bm", basis, sl[:basis.shape[2]]))  # N grad = U U^T grad
+        out.append((tip, jac, a, ascent))
       return out
 
-    def ascent_central(qs):
-      """Per finger: (tip, jac, Assessment, N grad) at qs, central differences along the joints."""
+    def ascent_central(us):
+      """Per finger: (tip, jac, Assessment, N grad) at us, central differences along the
+      coordinates."""
       lanes = []
-      for spec, q in zip(specs, qs):
-        m = q.shape[-1]
-        lo = jnp.asarray(spec.q_min, dtype)
-        hi = jnp.asarray(spec.q_max, dtype)
+      for ch, spec, u in zip(chains, specs, us):
+        k = u.shape[-1]
+        lo, hi = (x.astype(dtype) for x in coordinate_limits(ch, spec))
         span = hi - lo
-        eye = jnp.eye(m, m_max, dtype=dtype).T  # (m_max, m): rows beyond m perturb nothing
-        steps = jnp.concatenate([jnp.zeros((1, m), dtype), params.fd_step * eye,
-                                 -params.fd_step * eye])  # (1 + 2 m_max, m)
-        lanes.append(jnp.clip(q[None] + steps[:, None], lo + 1e-6 * span, hi - 1e-6 * span))
-      n_lanes = 1 + 2 * m_max
+        eye = jnp.eye(k, k_max, dtype=dtype).T  # (k_max, k): rows beyond k perturb nothing
+        steps = jnp.concatenate([jnp.zeros((1, k), dtype), params.fd_step * eye,
+                                 -params.fd_step * eye])  # (1 + 2 k_max, k)
+        lanes.append(jnp.clip(u[None] + steps[:, None], lo + 1e-6 * span, hi - 1e-6 * span))
+      n_lanes = 1 + 2 * k_max
       flat = tuple(x.reshape((-1, x.shape[-1])) for x in lanes)
-      kins = kin_batch(mx, flat)
+      qs = expand(flat)
+      kins = kin_batch(mx, qs)
+      assessed = assess_all(qs, kins)
       out = []
-      for f, (spec, x, kin) in enumerate(zip(specs, lanes, kins)):
-        a = assess(spec, kin.jac, kin.mass, flat[f], kin.gravity)
+      for f, (x, kin, a) in enumerate(zip(lanes, kins, assessed)):
         ls = jnp.log(jnp.maximum(a.score(), tiny)).reshape(n_lanes, -1)  # (L, B)
-        m = dims[f]
-        dq = (x[1:1 + m_max] - x[1 + m_max:])[:m]  # (m, B, m) actual central steps
-        width = jnp.einsum("ibi->ib", dq)  # (m, B)
-        grad = ((ls[1:1 + m] - ls[1 + m_max:1 + m_max + m])
-                / jnp.where(width > 0, width, 1.0)).T  # (B, m)
+        k = dims[f]
+        du = (x[1:1 + k_max] - x[1 + k_max:])[:k]  # (k, B, k) actual central steps
+        width = jnp.einsum("ibi->ib", du)  # (k, B)
+        grad = ((ls[1:1 + k] - ls[1 + k_max:1 + k_max + k])
+                / jnp.where(width > 0, width, 1.0)).T  # (B, k)
         first = lambda y: y.reshape((n_lanes, -1) + y.shape[1:])[0]
         jac = first(kin.jac)
         gram = jnp.einsum("bim,bjm->bij", jac, jac)
@@ -292,31 +303,32 @@ def _refine_program(frame: HandFrame, chains: tuple[FingerChain, ...], *, iterat
 
     ascent_fn = ascent_jvp if derivative == "jvp" else ascent_central
 
-    def visit(k, carry):
-      qs, best = carry
-      alpha = params.step * jnp.maximum(1.0 - k / iterations, 0.0)
-      new_q, new_best = [], []
-      for spec, q, (tip, jac, a, ascent), it, bst in zip(specs, qs, ascent_fn(qs), items, best):
+    def visit(step_index, carry):
+      us, best = carry
+      alpha = params.step * jnp.maximum(1.0 - step_index / iterations, 0.0)
+      new_u, new_best = [], []
+      for ch, spec, u, (tip, jac, a, ascent), it, bst in zip(chains, specs, us, ascent_fn(us),
+                                                             items, best):
         score = a.score()
         better = inside(tip, it) & (score > bst.score)
         pick = lambda new, old, better=better: jnp.where(
             better.reshape(better.shape + (1,) * (new.ndim - 1)), new, old)
-        new_best.append(_Best(pick(q, bst.q), pick(score, bst.score), bst.inside | better,
-                              pick(a.fi, bst.fi), pick(a.radius, bst.radius),
+        new_best.append(_Best(pick(jax.vmap(ch.expand)(u), bst.q), pick(score, bst.score),
+                              bst.inside | better, pick(a.fi, bst.fi), pick(a.radius, bst.radius),
                               pick(a.jli, bst.jli), pick(a.peak_forces, bst.peak_forces)))
         target = it.origin + it.voxel * it.index.astype(dtype)
-        new_q.append(jax.vmap(refine_step, in_axes=(0, 0, 0, 0, 0, None, None, None, None, None))(
-            jac, tip, target, q, ascent, jnp.asarray(spec.q_min, dtype),
-            jnp.asarray(spec.q_max, dtype), alpha, params.correction, params.damping))
-      return tuple(new_q), tuple(new_best)
+        lo, hi = (x.astype(dtype) for x in coordinate_limits(ch, spec))
+        new_u.append(jax.vmap(refine_step, in_axes=(0, 0, 0, 0, 0, None, None, None, None, None))(
+            jac, tip, target, u, ascent, lo, hi, alpha, params.correction, params.damping))
+      return tuple(new_u), tuple(new_best)
 
-    q0 = tuple(it.q for it in items)
+    u0 = tuple(jax.vmap(ch.reduce)(it.q) for ch, it in zip(chains, items))
     best0 = tuple(_Best(it.q, jnp.full(it.live.shape, -jnp.inf, dtype),
                         jnp.zeros(it.live.shape, bool), *(jnp.zeros(it.live.shape, dtype),) * 3,
                         jnp.zeros(it.live.shape + (np.shape(s.directions)[0],), dtype))
                   for it, s in zip(items, specs))
     # iterations + 1 visits: the last one only evaluates q_K (its step is not taken further)
-    _, best = jax.lax.fori_loop(0, iterations + 1, visit, (q0, best0))
+    _, best = jax.lax.fori_loop(0, iterations + 1, visit, (u0, best0))
     return best
 
   def run(mx, specs, params, items):

@@ -51,42 +51,52 @@ class Assessment(NamedTuple):
     return self.jli * self.radius * self.fi
 
 
-def assess(spec: FingerSpec, jac, mass, q, *, bias=None, model: str = "projection") -> Assessment:
+def assess(spec: FingerSpec, jac, mass, q, *, bias=None, model: str = "projection",
+           coupling=None) -> Assessment:
   """FI, ``R(P_acc)`` and JLI of one configuration of a finger (eqs. 17, 20, 23).
+
+  The metrics work in the finger's k independent coordinates (its m joints unless the MJCF couples
+  some, :class:`ftm_jax.hand.chain.JointCoupling`), JLI on all m joints.
 
   Args:
     spec: the finger's :class:`FingerSpec`.
-    jac: (3, m) translational fingertip Jacobian in the frame of ``spec.directions``.
-    mass: (m, m) finger mass matrix.
+    jac: (3, k) translational fingertip Jacobian in the frame of ``spec.directions``.
+    mass: (k, k) finger mass matrix.
     q: (m,) joint configuration.
-    bias: optional (m,) joint-torque bias (gravity).
+    bias: optional (k,) joint-torque bias (gravity minus passive spring torques).
     model: fingertip force set, see :func:`ftm_jax.peak_forces`.
+    coupling: optional (k, n) coupling matrix of this configuration (moment arms from an MJCF's
+      tendons); default ``spec.coupling``.
 
   Returns:
     An :class:`Assessment`.
   """
+  k = spec.num_coordinates
   chex.assert_shape(q, (spec.num_joints,))
-  chex.assert_shape(jac, (3, spec.num_joints))
-  chex.assert_shape(mass, (spec.num_joints, spec.num_joints))
-  return _assess_trailing(spec, jac, mass, q, bias, model)
+  chex.assert_shape(jac, (3, k))
+  chex.assert_shape(mass, (k, k))
+  if coupling is not None:
+    chex.assert_shape(coupling, (k, spec.num_tendons))
+  return _assess_trailing(spec, jac, mass, q, bias, model, coupling)
 
 
-def _assess_trailing(spec, jac, mass, q, bias, model):
+def _assess_trailing(spec, jac, mass, q, bias, model, coupling=None):
   dt = jnp.result_type(float)
-  c = jnp.asarray(spec.coupling, dt)
+  c = jnp.asarray(spec.coupling if coupling is None else coupling, dt)
   jac, mass = jnp.asarray(jac, dt), jnp.asarray(mass, dt)
   bias = None if bias is None else jnp.asarray(bias, dt)
+  lower_rank = spec.actuation == "mjcf"  # an MJCF's actuation may be underactuated
   z, hit = front.peak_forces_trailing(jac, c, spec.f_min, spec.f_max,
                                       jnp.asarray(spec.directions, dt), model=model, bias=bias,
-                                      constraints=spec.constraints)
+                                      constraints=spec.constraints, lower_rank=lower_rank)
   radius = front.acceleration_radius_trailing(jac, mass, c, spec.f_min, spec.f_max, bias=bias,
                                               constraints=spec.constraints)
   jli = linalg.prod_leading(joint_limits.joint_penalty(jnp.asarray(q, dt), spec.q_min, spec.q_max))
   return Assessment(z, hit, force.weighted_mean(z, spec.weights), radius, jli)
 
 
-def assess_batch(spec: FingerSpec, jac, mass, q, *, bias=None,
-                 model: str = "projection") -> Assessment:
+def assess_batch(spec: FingerSpec, jac, mass, q, *, bias=None, model: str = "projection",
+                 coupling=None) -> Assessment:
   """:func:`assess` for a batch of B configurations, computed in a trailing-batch layout.
 
   Same values as ``jax.vmap(assess)``, but the batch is moved to the innermost axis so that the
@@ -95,20 +105,21 @@ def assess_batch(spec: FingerSpec, jac, mass, q, *, bias=None,
 
   Args:
     spec: the finger's :class:`FingerSpec`.
-    jac: (B, 3, m) Jacobians.
-    mass: (B, m, m) mass matrices.
+    jac: (B, 3, k) Jacobians.
+    mass: (B, k, k) mass matrices.
     q: (B, m) configurations.
-    bias: optional (B, m) joint-torque biases.
+    bias: optional (B, k) joint-torque biases.
     model: fingertip force set.
+    coupling: optional (B, k, n) coupling matrices of the configurations (MJCF tendons).
 
   Returns:
     An :class:`Assessment` with a leading batch axis on every field.
   """
-  m = spec.num_joints
+  k = spec.num_coordinates
   chex.assert_rank([jac, mass, q], [3, 3, 2])
-  chex.assert_shape(jac, (None, 3, m))
-  chex.assert_shape(mass, (None, m, m))
-  chex.assert_shape(q, (None, m))
+  chex.assert_shape(jac, (None, 3, k))
+  chex.assert_shape(mass, (None, k, k))
+  chex.assert_shape(q, (None, spec.num_joints))
   move = lambda x: None if x is None else jnp.moveaxis(x, 0, -1)
-  a = _assess_trailing(spec, move(jac), move(mass), move(q), move(bias), model)
+  a = _assess_trailing(spec, move(jac), move(mass), move(q), move(bias), model, move(coupling))
   return Assessment(*(jnp.moveaxis(x, -1, 0) for x in a))

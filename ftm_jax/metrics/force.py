@@ -47,7 +47,8 @@ def torque_facets(coupling, f_min, f_max) -> zt.HalfSpaces:
   return zt.facets(zt.box_zonotope(linalg.as_float(coupling), f_min, f_max))
 
 
-def peak_forces_batched(jac, coupling, f_min, f_max, directions, *, model="projection", bias=None):
+def peak_forces_batched(jac, coupling, f_min, f_max, directions, *, model="projection", bias=None,
+                        lower_rank: bool = False):
   """Exact peak fingertip forces along each direction (the ``max(z)`` of eq. 17), trailing batch.
 
   ``z_i = max{z >= 0 : z d_i in P}`` with ``P = J^{+T} (C [f_min, f_max]^n - bias)`` (eq. 14,
@@ -57,12 +58,19 @@ def peak_forces_batched(jac, coupling, f_min, f_max, directions, *, model="proje
 
   Args:
     jac: (3, m, *batch) Jacobians.
-    coupling: (m, n) coupling matrix (metres).
+    coupling: (m, n) coupling matrix (metres), or (m, n, *batch) per configuration (moment arms
+      from an MJCF's tendons).
     f_min: scalar or (n,) minimal tendon forces (N).
     f_max: scalar or (n,) maximal tendon forces (N).
     directions: (r, 3) unit directions.
     model: ``"projection"`` or ``"equilibrium"``.
     bias: optional (m, *batch) joint-torque bias.
+    lower_rank: the force set may be lower-dimensional (an underactuated finger: fewer independent
+      inputs than 3, or than its coordinates): exact facets of such zonotopes
+      (:func:`ftm_jax.geometry.zonotope.facets`), so a ray meets it where it does and misses it
+      elsewhere (0 with ``hit`` False). Needed with the equilibrium model only up to m = 3; for
+      m > 3 a rank-deficient equilibrium set is not computed here (see
+      :func:`ftm_jax.hand.model.actuation_report`).
 
   Returns:
     ``(forces (r, *batch), hit (r, *batch))``.
@@ -76,15 +84,21 @@ def peak_forces_batched(jac, coupling, f_min, f_max, directions, *, model="proje
     # (generators nearly parallel when J is near-singular) would lose ~cond(J)^2 eps.
     qt, r, ok = linalg.thin_qr(jac)
     p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
-    h = zt.facets(zt.linear_image(qt, p_tau))
-    rays = zt.ray_lengths(h, linalg.matmul(directions, linalg.transpose(r)))  # rows R d_i
+    h = zt.facets(zt.linear_image(qt, p_tau), lower_rank=lower_rank)
+    rays = zt.ray_lengths(h, linalg.matmul(directions, linalg.transpose(r)),  # rows R d_i
+                          lower_rank=lower_rank)
     hit = rays.hit & ok[None]
   elif model == "equilibrium":
-    h = torque_facets(coupling, f_min, f_max)
-    if bias is not None:
-      h = zt.shift(h, -bias)
+    if jnp.ndim(coupling) > 2:  # P_tau changes with the configuration
+      h = zt.facets(zt.box_zonotope(coupling, f_min, f_max, bias),
+                    lower_rank=lower_rank and jnp.shape(coupling)[0] <= 3)
+    else:
+      h = zt.facets(zt.box_zonotope(linalg.as_float(coupling), f_min, f_max),
+                    lower_rank=lower_rank and jnp.shape(coupling)[0] <= 3)
+      if bias is not None:
+        h = zt.shift(h, -bias)
     u = linalg.matmul(directions, jac)  # (r, m, *batch): J^T d_i for every i
-    rays = zt.ray_lengths(h, u)
+    rays = zt.ray_lengths(h, u, lower_rank=lower_rank and jnp.shape(coupling)[0] <= 3)
     # Along a singular direction of J, J^T d = 0 and P does not bound the ray; rounding leaves a
     # tiny J^T d instead, which would give an astronomically large, finite force. Treat J^T d as 0
     # to working precision, per direction, with the projection model's criterion:

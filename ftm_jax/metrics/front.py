@@ -27,15 +27,16 @@ METHODS = ("directions", "surface")
 
 
 def peak_forces_trailing(jac, coupling, f_min, f_max, directions, *, model: str = "projection",
-                         bias=None, constraints=None):
-  """Peak forces for a trailing batch (jac (3, m, *batch), bias (m, *batch)), either path.
+                         bias=None, constraints=None, lower_rank: bool = False):
+  """Peak forces for a trailing batch (jac (3, m, *batch), bias (m, *batch), coupling (m, n) or
+  (m, n, *batch)), either path; ``lower_rank``: see :func:`ftm_jax.metrics.force.peak_forces_batched`.
 
   Returns:
     ``(forces (r, *batch), hit (r, *batch))``.
   """
   if constraints is None:
     return force.peak_forces_batched(jac, coupling, f_min, f_max, directions, model=model,
-                                     bias=bias)
+                                     bias=bias, lower_rank=lower_rank)
   limits = lp_path.tendon_polytope(jnp.shape(coupling)[1], f_min, f_max, constraints)
   res = lp_path.peak_forces_batched(jac, coupling, limits, directions, model=model, bias=bias)
   return res.forces, res.hit

@@ -14,7 +14,7 @@ import numpy as np
 from ftm_jax.errors import FtmError
 from ftm_jax.metrics import lp_path
 
-ACTUATIONS = ("tendon", "torque")
+ACTUATIONS = ("tendon", "torque", "mjcf")
 _FIELDS = ("coupling", "f_min", "f_max", "fmv", "directions", "weights", "q_min", "q_max")
 
 
@@ -22,7 +22,7 @@ def _fail(msg, field, source, finger):
   raise FtmError(msg, source=source, finger=finger, field=field)
 
 
-def _spans_all_torques(c: np.ndarray) -> bool:
+def spans_all_torques(c: np.ndarray) -> bool:
   """True iff the columns of C positively span R^m (every torque direction is producible).
 
   The cone ``{a : a.c_j >= 0 for all j}`` is trivial iff C has rank m and no facet normal of the cone
@@ -124,7 +124,10 @@ class FingerSpec:
   an antagonistic pair, a force budget): the tendon forces then lie in the polytope
   ``F = {f : A f <= b, f_min <= f <= f_max}``, which must hold a tendon force and keep zero joint
   torque strictly inside ``C F`` (checked by LP in float64), and the metrics use the LP path
-  (:mod:`ftm_jax.metrics.lp_path`).
+  (:mod:`ftm_jax.metrics.lp_path`). ``actuation="mjcf"``: the moment arms come from an MJCF's
+  tendons and actuators, configuration by configuration (C here is their value in the k independent
+  coordinates at a reference configuration, for reports); the limits are the inputs' forces (N, or
+  N m for joint actuators); q_min/q_max cover all m joints; nothing about spanning is required.
 
   Args:
     coupling: (m, n) coupling matrix, moment arms in metres (flexors > 0, extensors < 0).
@@ -157,11 +160,16 @@ class FingerSpec:
     c = arrays["coupling"]
     if c.ndim != 2:
       _fail(f"expected an (m, n) matrix, got shape {c.shape}", "coupling", source, name)
-    m, n = c.shape
-    if m < 3:
+    k, n = c.shape
+    mjcf = actuation == "mjcf"
+    m = arrays["q_min"].shape[0] if mjcf and arrays["q_min"].ndim == 1 else k
+    if mjcf and not 1 <= k <= m:
+      _fail(f"the coupling has {k} rows (independent coordinates) for {m} joints", "coupling",
+            source, name)
+    if not mjcf and m < 3:
       _fail(f"a finger needs at least 3 joints for a 3D fingertip force, got m = {m}", "coupling",
             source, name)
-    if n < m:
+    if not mjcf and n < m:
       _fail(f"needs at least as many tendons as joints (n >= m), got {m} x {n}", "coupling", source,
             name)
     for key in ("f_min", "f_max"):
@@ -213,11 +221,13 @@ class FingerSpec:
       _fail("q_min must be < q_max for every joint", "q_max", source, name)
     # Tendons pull only, so their columns must positively span R^m; bilateral joint torques
     # (actuation="torque", C the identity) span every direction once 0 is inside the limits, which
-    # the origin check below enforces.
-    if actuation == "tendon" and not _spans_all_torques(c):
+    # the origin check below enforces. A coupling read from an MJCF ("mjcf": moment arms C(q) at a
+    # reference configuration) is what the user simulates: it is assessed as it is, and an
+    # underactuated one is reported, not refused (ftm_jax.hand.model, "ftm-jax inspect").
+    if actuation == "tendon" and not spans_all_torques(c):
       _fail("the coupling cannot produce every joint torque direction (its columns do not "
             "positively span R^m)", "coupling", source, name)
-    if _origin_margin(c, fmin, fmax) <= 0:
+    if not mjcf and _origin_margin(c, fmin, fmax) <= 0:
       _fail("zero joint torque is not inside the torque polytope C [f_min, f_max]^n: the finger "
             "cannot hold itself", "f_min", source, name)
     if constraints is not None:
@@ -235,6 +245,12 @@ class FingerSpec:
 
   @property
   def num_joints(self) -> int:
+    """m: the finger's joints (the length of q and of the joint limits)."""
+    return int(np.shape(self.q_min)[0])
+
+  @property
+  def num_coordinates(self) -> int:
+    """k: the independent coordinates the metrics work in (rows of C; m unless joints are coupled)."""
     return int(self.coupling.shape[0])
 
   @property

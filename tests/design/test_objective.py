@@ -13,7 +13,7 @@ from ftm_jax.errors import FtmError
 def test_scores_of_a_map(problem, index_map):
   grid = index_map.grid
   m = index_map
-  assert O.score_map(m, "workspace") == pytest.approx(m.ftm[m.reachable].mean(), rel=1e-12)
+  assert O.score_map(m, "workspace") == pytest.approx(m.ftm[m.reachable].astype(np.float64).mean(), rel=1e-12)
   box = O.box_objective(grid, *UNDER_PALM)
   inside = box.weights.reshape(m.shape) > 0
   assert O.score_map(m, box) == pytest.approx(m.ftm[inside & m.reachable].sum() / inside.sum())

@@ -69,20 +69,41 @@ def test_missing_mesh_and_the_list_of_problems(tmp_path):
   assert mjcf_assets.mesh_file_problems(BUNDLED_XML) == []
 
 
-def test_load_hand_reports_the_pointer_before_mujoco(tmp_path):
-  """Through a hand spec: the error names the MJCF, the mesh and the file, not MuJoCo's message."""
+def test_load_hand_leaves_out_an_unusable_mesh_with_a_warning(tmp_path):
+  """Through a hand spec: a mesh whose file is an LFS pointer and whose geom carries no mass is left
+  out; the warning names the spec, the mesh and the file, and the hand equals the mesh-free one."""
   src = BUNDLED_XML.read_text(encoding="utf-8")
   assert "<asset>" not in src
   xml = tmp_path / "hand.xml"
   (tmp_path / "meshes").mkdir()
   (tmp_path / "meshes" / "ffdistal.obj").write_text(POINTER)
   xml.write_text(src.replace("<worldbody>", '<compiler meshdir="meshes"/><asset><mesh '
-                             'name="ffdistal_mesh" file="ffdistal.obj"/></asset><worldbody>', 1))
+                             'name="ffdistal_mesh" file="ffdistal.obj"/></asset><worldbody>'
+                             '<body name="decor" pos="0 0 -1"><geom type="mesh" '
+                             'mesh="ffdistal_mesh" mass="0"/></body>', 1))
   spec = tmp_path / "hand.toml"
   text = (BUNDLED_XML.with_suffix(".toml")).read_text(encoding="utf-8")
   spec.write_text(text.replace('mjcf = "shadow_hand.xml"', f"mjcf = {json.dumps(str(xml))}"))
-  with pytest.raises(FtmError) as e:
-    load_hand(spec)
-  msg = str(e.value)
-  assert str(xml) in msg and "'ffdistal_mesh'" in msg and "ffdistal.obj" in msg
+  with pytest.warns(mjcf_assets.MeshFileWarning) as rec:
+    hand = load_hand(spec)
+  msg = str(rec[0].message)
+  assert str(spec) in msg and "'ffdistal_mesh'" in msg and "ffdistal.obj" in msg
   assert "Git LFS pointer" in msg and "vertices" not in msg
+  ref = load_hand(BUNDLED_XML.with_suffix(".toml"))
+  assert hand.mj_model.nbody == ref.mj_model.nbody + 1 and hand.mj_model.ngeom == ref.mj_model.ngeom
+
+
+def test_a_mass_that_depends_on_a_missing_mesh_is_an_error_naming_the_body(tmp_path):
+  xml = model_with_meshes(tmp_path, {"cube": CUBE_OBJ, "palm": POINTER})
+  with pytest.raises(FtmError) as e:
+    mjcf_assets.compile_model(xml)
+  msg = str(e.value)
+  assert "body 'b'" in msg and "'palm'" in msg and "Git LFS pointer" in msg and "<inertial>" in msg
+  # the same body with its own <inertial> loads, without the mesh, and warns
+  xml.write_text(xml.read_text().replace('<joint name="j"/>',
+                                         '<inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/>'
+                                         '<joint name="j"/>'))
+  with pytest.warns(mjcf_assets.MeshFileWarning, match="'palm'"):
+    model, bad = mjcf_assets.compile_model(xml)
+  assert [b.mesh for b in bad] == ["palm"] and model.nmesh == 1 and model.ngeom == 1
+  assert model.body_mass[1] == pytest.approx(1.0)
