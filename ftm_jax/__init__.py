@@ -6,11 +6,14 @@ The flat API::
     k = ftm_jax.finger_kinematics(hand, "index", q)       # tip, Jacobian, mass matrix (hand frame)
     fi = ftm_jax.force_index(k.jac, C, 0.5, 100.0, D, w)  # eq. 17
     maps = ftm_jax.build_map(hand)                        # every finger's voxelized FtM map
+    fig = ftm_jax.view(maps, "maps.html", hand=hand)      # interactive 3D viewer (needs plotly)
 
 Layers, each importing only the ones before it: ``geometry`` (zonotopes) <- ``metrics`` (FI, DMI,
 JLI, FtM) <- ``maps`` (with ``hand`` feeding it) <- ``grasp`` / ``design`` <- ``cli``. ``geometry`` and
 ``metrics`` are pure array math; the names from ``hand``, ``maps``, ``grasp`` and ``design`` (which need
-MuJoCo) are imported on first use, so ``import ftm_jax.metrics`` stays light.
+MuJoCo) are imported on first use, so ``import ftm_jax.metrics`` stays light. ``ftm_jax.view``
+(:func:`ftm_jax.io.view.view`, the ``view`` extra: plotly) is the notebook entry point of the 3D
+viewer: it returns the plotly figure of maps, and writes the offline HTML page given a path.
 
 References:
   Li, Ganguly, Figueredo, Haddadin, "The Fingertip Manipulability Assessment of Tendon-driven
@@ -37,6 +40,7 @@ _LAZY = {
     "build_map": "ftm_jax.maps.build", "Grid": "ftm_jax.maps.grid",
     "best_pose": "ftm_jax.maps.pose",
     "optimize_grasp": "ftm_jax.grasp", "optimize_design": "ftm_jax.design",
+    "view": "ftm_jax.io.view",
 }
 
 

@@ -6,11 +6,15 @@
     ftm-jax pose  MAP X Y Z [--hand SPEC] [--json]          (ftm_jax.cli.pose)
     ftm-jax grasp [--object sphere --radius R --fingers a,b,c] [--maps DIR] [--pso]
                                                             (ftm_jax.cli.grasp)
+    ftm-jax view  MAPS... -o maps.html [--lod L] [--hand SPEC | --no-hand]
+                                                            (ftm_jax.cli.view)
+    ftm-jax compare A B -o report.html [--labels A,B]       (ftm_jax.cli.compare)
 
 Errors in what the user gave (a spec, a file, an argument) print one ``error:`` line naming the file,
 the finger and the field, and exit with status 2, without a traceback. Nothing existing is overwritten
-unless ``--force`` is given. Each command imports what it computes with (JAX, MuJoCo) only when it
-runs, so ``--help`` answers at once.
+unless ``--force`` is given. Each command imports what it computes with (JAX, MuJoCo, plotly) only
+when it runs, so ``--help`` answers at once; ``view`` and ``compare`` say what to install when
+plotly is missing.
 """
 
 from __future__ import annotations
@@ -18,13 +22,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ftm_jax.cli import grasp, pose
+from ftm_jax.cli import compare, grasp, pose
 from ftm_jax.cli import map as map_command
 from ftm_jax.cli import plot as plot_command
+from ftm_jax.cli import view as view_command
 from ftm_jax.cli.common import EXIT_USAGE
 from ftm_jax.errors import FtmError
 
-COMMANDS = (map_command, plot_command, pose, grasp)
+COMMANDS = (map_command, plot_command, pose, grasp, view_command, compare)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ftm_jax.cli.common import hand_for
 from ftm_jax.errors import FtmError
 from ftm_jax.maps.pose import TOLERANCE, PoseResult, best_pose
 
@@ -26,28 +27,12 @@ def add_parser(sub) -> None:
   po.set_defaults(func=run)
 
 
-def _hand_for(ftm_map, source: Path, override):
-  from ftm_jax.hand.model import BUNDLED, load_hand
-  if override:
-    return load_hand(override)
-  meta = ftm_map.metadata or {}
-  path = meta.get("hand_source")
-  if path and Path(path).is_file():
-    return load_hand(Path(path))
-  name = meta.get("hand")
-  if name in BUNDLED:
-    return load_hand(name)
-  raise FtmError(f"cannot find the hand the map was made from (hand_source {path!r} does not "
-                 f"exist, hand {name!r} is not bundled); pass --hand SPEC", source=source,
-                 field="hand_source")
-
-
 def run(args) -> int:
   """``ftm-jax pose MAP X Y Z``: print the refined best pose and its metrics."""
   from ftm_jax.maps.ftm_map import load_map
   src = Path(args.map)
   ftm_map = load_map(src)
-  hand = _hand_for(ftm_map, src, args.hand)
+  hand = hand_for(ftm_map, src, args.hand)
   if args.iterations < 0:
     raise FtmError(f"must be >= 0, got {args.iterations}", field="--iterations")
   res = best_pose(ftm_map, hand, np.asarray(args.xyz), iterations=args.iterations)

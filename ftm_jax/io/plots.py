@@ -1,4 +1,4 @@
-"""Pictures of FtM maps: the paper's Fig. 5 slices and a Fig. 6-style 3D view of all fingers.
+"""Pictures of FtM maps: the paper's Fig. 5 slices and Fig. 6-style 3D views of every finger.
 
 Imports matplotlib (the ``plots`` extra); nothing in the core imports this module.
 
@@ -90,60 +90,83 @@ def slice_figure(m: FtmMap, path, *, axis: int | None = None, index: int | None 
 
 
 def hand_figure(maps: dict, path, *, field: str = "ftm", max_points: int = 20000,
-                title: str | None = None, extra=None) -> Path:
-  """Fig. 6-style 3D view: every finger's reachable voxels coloured by a field (shared colour bar).
+                 title: str | None = None, extra=None, columns: int = 3) -> Path:
+  """Fig. 6-style 3D views: one panel per finger (so that no finger hides another), each finger's
+  reachable voxels coloured by a field on one colour scale shared by every panel, one colour bar.
+
+  The fields are skewed (most voxels hold near-singular or limit poses), so the scale stops at the
+  99th percentile over all fingers; voxels below a tenth of it are drawn as a faint grey cloud (the
+  workspace's shape) and the others coloured and growing with the field, so the good regions show
+  through.
 
   Args:
     maps: finger name -> FtmMap, all in one hand frame.
     path: PNG to write.
-    field: ``ftm`` (default), ``fi``, ``dmi`` or ``jli``.
+    field: ``ftm`` (default), ``fi``, ``dmi``, ``jli`` or ``fi_dmi``.
     max_points: voxels drawn per finger at most (an even subsample).
     title: figure title.
-    extra: optional callable ``extra(ax3d)`` drawing more (e.g. an object and contacts).
+    extra: optional callable ``extra(ax3d)`` drawing more (e.g. an object and contacts), called once
+      per panel with its 3D axes.
+    columns: panels per row at most.
 
   Returns:
     The path written.
   """
   plt = _mpl()
-  fig = plt.figure(figsize=(9, 7), constrained_layout=True)
-  ax = fig.add_subplot(projection="3d")
+  names = list(maps)
+  ncols = max(1, min(columns, len(names)))
+  nrows = max(1, -(-len(names) // ncols))
+  fig = plt.figure(figsize=(4.4 * ncols + 1.2, 4.2 * nrows + 0.6))
+  grid = fig.add_gridspec(nrows, ncols + 1, width_ratios=[1.0] * ncols + [0.05], wspace=0.02,
+                          hspace=0.12, left=0.01, right=0.93, top=0.9 if nrows == 1 else 0.93,
+                          bottom=0.03)
   every = [_field(m, field)[m.reachable] for m in maps.values() if m.num_reachable]
-  # the fields are skewed (most voxels hold near-singular or limit poses): the colour scale stops at
-  # the 99th percentile over all fingers; voxels below a tenth of it are drawn as a faint grey
-  # cloud, the others coloured, in increasing order and growing with the field, so the good regions
-  # stay in view
   vmax = float(np.percentile(np.concatenate(every), 99)) if every else 1.0
   vmax = vmax if vmax > 0 else 1.0
+  unit = "N" if field in ("ftm", "fi", "fi_dmi") else "-"
+  label = {"fi_dmi": "FI x DMI", "ftm": "FtM"}.get(field, field.upper())
   sc = None
-  for name, m in maps.items():
+  for k, name in enumerate(names):
+    m = maps[name]
+    ax = fig.add_subplot(grid[k // ncols, k % ncols], projection="3d")
     pts = m.centers()[m.reachable] * 1000
     vals = _field(m, field)[m.reachable]
     if len(pts) > max_points:
       sel = np.linspace(0, len(pts) - 1, max_points).astype(int)
       pts, vals = pts[sel], vals[sel]
-    order = np.argsort(vals, kind="stable")
-    pts, vals = pts[order], vals[order]
     low = vals < 0.1 * vmax  # the rest of the workspace, as faint context
-    ax.scatter(pts[low, 0], pts[low, 1], pts[low, 2], s=1, color="0.75", alpha=0.08,
+    ax.scatter(pts[low, 0], pts[low, 1], pts[low, 2], s=1, color="0.6", alpha=0.06,
                depthshade=False, rasterized=True)
-    size = 2.0 + 6.0 * np.clip(vals[~low] / vmax, 0.0, 1.0)
-    sc = ax.scatter(pts[~low, 0], pts[~low, 1], pts[~low, 2], c=vals[~low], s=size,
-                    cmap="viridis", vmin=0, vmax=vmax, alpha=0.7, depthshade=False)
-    top = pts[-1] if len(vals) else None
-    if top is not None:
-      ax.text(*top, name, fontsize=9)
-  if extra is not None:
-    extra(ax)
-  ax.set_xlabel("X (mm)")
-  ax.set_ylabel("Y (mm)")
-  ax.set_zlabel("Z (mm)")
-  ax.set_box_aspect((1, 1, 1))
-  ax.view_init(elev=20, azim=-60)
+    order = np.argsort(vals[~low], kind="stable")
+    hi_pts, hi_vals = pts[~low][order], vals[~low][order]
+    size = 1.5 + 6.0 * np.clip(hi_vals / vmax, 0.0, 1.0)
+    s = ax.scatter(hi_pts[:, 0], hi_pts[:, 1], hi_pts[:, 2], c=hi_vals, s=size, cmap="viridis",
+                   vmin=0, vmax=vmax, alpha=0.75, depthshade=False, rasterized=True)
+    sc = s if len(hi_vals) else sc
+    if extra is not None:
+      extra(ax)
+    if len(pts):
+      lo_, hi_ = pts.min(axis=0), pts.max(axis=0)
+      mid, half = (lo_ + hi_) / 2, max(float((hi_ - lo_).max()) / 2, m.voxel_size * 1000)
+      for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), mid):
+        setter(c - half, c + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=20, azim=-60)
+    ax.set_xlabel("X (mm)", fontsize=8, labelpad=-2)
+    ax.set_ylabel("Y (mm)", fontsize=8, labelpad=-2)
+    ax.set_zlabel("Z (mm)", fontsize=8, labelpad=-2)
+    ax.tick_params(labelsize=7, pad=-1)
+    full = _field(m, field)[m.reachable]
+    top = f", {label} max {float(full.max()):.3g} {unit}" if full.size else ""
+    ax.set_title(f"{name}: {m.num_reachable:,} voxels{top}", fontsize=10, pad=0)
+  cax = fig.add_subplot(grid[:, ncols])
   if sc is not None:
-    unit = "N" if field in ("ftm", "fi") else "-"
-    fig.colorbar(sc, ax=ax, shrink=0.6, extend="max",
-                 label=f"{field.upper()} ({unit}; scale clipped at the 99th percentile)")
-  ax.set_title(title or f"{field.upper()} over every finger's workspace (hand frame)")
+    fig.colorbar(sc, cax=cax, extend="max",
+                 label=f"{label} ({unit}; scale clipped at the 99th percentile over all fingers)")
+  else:
+    cax.axis("off")
+  fig.suptitle(title or f"{label} over every finger's workspace (hand frame, one panel per finger)",
+               fontsize=12)
   path = Path(path)
   path.parent.mkdir(parents=True, exist_ok=True)
   fig.savefig(path, dpi=110)

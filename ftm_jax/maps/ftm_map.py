@@ -10,6 +10,7 @@ File format: one ``.npz`` holding the arrays and a ``metadata`` entry, a JSON st
 
 from __future__ import annotations
 
+import html
 import json
 import zipfile
 import zlib
@@ -118,6 +119,37 @@ class FtmMap:
             "candidates": int(self.metadata.get("candidates", int(self.counts.sum()))),
             "fi": rng(self.fi), "dmi": rng(self.dmi), "jli": rng(self.jli), "ftm": rng(self.ftm),
             "seconds": float(self.metadata.get("seconds", float("nan")))}
+
+  def __repr__(self):
+    return (f"FtmMap({self.finger!r}, {self.num_reachable} reachable voxels of "
+            f"{self.voxel_size * 1000:g} mm, grid {self.shape})")
+
+  def _repr_html_(self) -> str:
+    """The notebook display: a summary table (grid, reachable volume, metric ranges, provenance).
+    The 3D view is ``ftm_jax.view(m)`` (the maps layer draws nothing itself)."""
+    esc = lambda x: html.escape(str(x))
+    s = self.summary()
+    meta = self.metadata or {}
+    r = self.reachable
+    mean = lambda a: float(np.asarray(a, np.float64)[r].mean()) if r.any() else 0.0
+    volume = self.num_reachable * self.voxel_size ** 3 * 1e6
+    rows = [("finger", esc(self.finger)), ("joints", esc(", ".join(self.joint_names))),
+            ("grid", f"{' x '.join(str(n) for n in self.shape)} voxels of "
+                     f"{self.voxel_size * 1000:g} mm, origin ("
+                     + ", ".join(f"{x * 1000:.1f}" for x in self.origin) + ") mm"),
+            ("reachable", f"{self.num_reachable:,} voxels ({volume:.3g} cm&sup3;)")]
+    for key, label, unit in (("fi", "FI", "N"), ("dmi", "DMI", ""), ("jli", "JLI", ""),
+                             ("ftm", "FtM", "N")):
+      lo, hi = s[key]
+      rows.append((label, f"{lo:.4g} &ndash; {hi:.4g} {unit} (mean {mean(getattr(self, key)):.4g})"))
+    rows.append(("R<sub>max</sub>", f"{self.r_max:.4g} m/s&sup2;"))
+    rows.append(("made by", esc(f"{meta.get('method', '?')}, {meta.get('candidates', '?')} "
+                                f"candidates, {meta.get('dtype', '?')}, hand "
+                                f"{meta.get('hand', '?')}")))
+    body = "".join(f"<tr><th style=\"text-align:left\">{k}</th><td style=\"text-align:left\">"
+                   f"{v}</td></tr>" for k, v in rows)
+    return (f"<table><caption style=\"text-align:left\"><b>FtmMap</b> &middot; "
+            f"<code>ftm_jax.view(m)</code> draws it in 3D</caption>{body}</table>")
 
   # --- queries -------------------------------------------------------------------------------
 

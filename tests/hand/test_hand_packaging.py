@@ -22,7 +22,9 @@ from pathlib import Path
 
 from hand_testlib import REPO
 
-WANT = ("ftm_jax/assets/mjcf/shadow_hand.xml", "ftm_jax/assets/mjcf/shadow_hand.toml")
+WANT = ("ftm_jax/assets/mjcf/shadow_hand.xml", "ftm_jax/assets/mjcf/shadow_hand.toml",
+        "ftm_jax/io/viewer.js", "ftm_jax/io/viewer.css", "ftm_jax/cli/view.py",
+        "ftm_jax/cli/compare.py")
 SOURCES = ("pyproject.toml", "README.md", "LICENSE", "ftm_jax", "assets")  # what the build reads
 
 

@@ -76,11 +76,31 @@ def test_slice_figure_of_an_empty_layer(small_maps, tmp_path):
   assert out.stat().st_size > 10_000
 
 
-def test_hand_figure_writes_a_png(small_maps, tmp_path):
+def panels_size(n, columns=3):
+  """hand_figure's PNG size for n panels: 4.4 x 4.2 inches a panel, 1.2 inches for the colour bar
+  and 0.6 for the title, at 110 dpi."""
+  cols, rows = min(columns, n), -(-n // columns)
+  return int(round((4.4 * cols + 1.2) * DPI)), int(round((4.2 * rows + 0.6) * DPI))
+
+
+def test_hand_figure_writes_a_png(small_maps, tmp_path, monkeypatch):
+  """One panel per finger (two rows of three for five fingers), each with its title."""
+  import matplotlib.pyplot as plt
+  seen = []
+  real = plt.Figure.savefig
+
+  def keep(fig, *a, **k):  # read the panels' titles as the figure is saved
+    seen.extend(ax.get_title() for ax in fig.axes if ax.name == "3d")
+    return real(fig, *a, **k)
+
+  monkeypatch.setattr(plt.Figure, "savefig", keep)
   out = plots.hand_figure(small_maps, tmp_path / "hand.png")
   assert out.is_file()
-  assert png_size(out) == (9 * DPI, 7 * DPI), "9 x 7 inches at 110 dpi"
+  assert png_size(out) == panels_size(5), "2 x 3 panels of 4.4 x 4.2 inches at 110 dpi"
   assert out.stat().st_size > 100_000, f"only {out.stat().st_size} bytes for five fingers"
+  assert [t.split(":")[0] for t in seen] == list(small_maps), "one titled panel per finger"
+  for t, m in zip(seen, small_maps.values()):
+    assert f"{m.num_reachable:,} voxels" in t
 
 
 def test_hand_figure_options(small_maps, tmp_path):
@@ -88,5 +108,5 @@ def test_hand_figure_options(small_maps, tmp_path):
   called = []
   out = plots.hand_figure({"index": small_maps["index"]}, tmp_path / "fd.png", field="fi_dmi",
                           max_points=500, extra=called.append)
-  assert png_size(out) == (9 * DPI, 7 * DPI) and out.stat().st_size > 30_000
-  assert len(called) == 1, "extra(ax) is called once with the 3D axes"
+  assert png_size(out) == panels_size(1) and out.stat().st_size > 30_000
+  assert len(called) == 1, "extra(ax) is called once per panel with its 3D axes"

@@ -293,3 +293,18 @@ def test_query_gradient_matches_finite_differences(index, q):
   edge = np.concatenate([index.centers()[index.reachable][:N_POINTS - 2],
                          [[10.0, 0, 0], index.origin - index.voxel_size / 2]])
   assert np.all(np.isfinite(np.asarray(grad(jnp.asarray(edge, jnp.float32)))))
+
+
+def test_notebook_display(index):
+  """``_repr_html_`` is a summary table (the notebook's display), pointing at ``ftm_jax.view``."""
+  html = index._repr_html_()
+  s = index.summary()
+  assert html.startswith("<table>") and html.endswith("</table>")
+  assert "ftm_jax.view(m)" in html and f"{index.num_reachable:,} voxels" in html
+  for key in ("fi", "dmi", "jli", "ftm"):
+    assert f"{s[key][0]:.4g} &ndash; {s[key][1]:.4g}" in html, key
+  assert " x ".join(str(n) for n in index.shape) in html and ", ".join(index.joint_names) in html
+  assert repr(index) == (f"FtmMap('index', {index.num_reachable} reachable voxels of 4 mm, grid "
+                         f"{index.shape})")
+  odd = dataclasses.replace(index, finger="<b>x</b>")
+  assert "<b>x</b>" not in odd._repr_html_(), "names are escaped"
