@@ -17,7 +17,7 @@ Writes ``benchmarks/results/view-page.json`` (not a row of the README's benchmar
 needs maps and a browser.
 
 With ``--screenshots DIR`` it instead writes the README's pictures: ``viewer.png`` (the full page of
-the maps, three fingers cut at Y = 0, a voxel's hover label) and ``compare.png`` (the report of
+the maps, three fingers cut at the slider's step next to Y = 0, a voxel's hover label) and ``compare.png`` (the report of
 ``--maps`` against ``--compare-with``, voxels whose FtM changed by at least 0.5 N).
 """
 
@@ -93,14 +93,16 @@ def measure_load(page: Path, viewer: str = "ftm-view") -> dict:
       d.execute_script(
           "var root = document.getElementById(arguments[0]); var q = JSON.parse(root.querySelector("
           "'script.ftm-config').textContent).fields[0].quantiles; var box = root.querySelector("
-          "'input.ftm-threshold-value'); box.value = q[100]; box.dispatchEvent(new Event('change'));",
+          "'input.ftm-threshold-value'); box.value = q[100]; "
+          "box.dispatchEvent(new Event('change'));",
           viewer)
       wait(d, f"return window.ftmViewers[{viewer!r}].updates > {n};")
       t1 = d.execute_async_script(TWO_FRAMES)
       drawn_thr = d.execute_script(f"return window.ftmViewers[{viewer!r}].drawn();")
       # back to no threshold, then turn the camera 10 steps, each drawn
       d.execute_script(
-          "var box = document.getElementById(arguments[0]).querySelector('input.ftm-threshold-value');"
+          "var box = document.getElementById(arguments[0])"
+          ".querySelector('input.ftm-threshold-value');"
           " box.value = 0; box.dispatchEvent(new Event('change'));", viewer)
       wait(d, f"return window.ftmViewers[{viewer!r}].updates > {n + 1};")
       d.execute_async_script(TWO_FRAMES)

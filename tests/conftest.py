@@ -38,8 +38,8 @@ def small_maps(shadow):
 def toy_map(finger, joints, centre, *, radius=7, shape=(22, 22, 20), voxel=0.004,
             dtype=np.float32, seed=0, hand="shadow"):
   """A finger map made directly (no build): a ball of ``radius`` voxels around grid index
-  ``centre``, smooth FtM/FI/DMI/JLI fields with their peak over the ball's +x side, random peak forces
-  and small joint angles. Metadata names the bundled hand, so the CLI draws it."""
+  ``centre``, smooth FtM/FI/DMI/JLI fields with their peak over the ball's +x side, random peak
+  forces and small joint angles. Metadata names the bundled hand, so the CLI draws it."""
   from ftm_jax.maps import FtmMap, Grid
   rng = np.random.default_rng(seed)
   idx = np.indices(shape).transpose(1, 2, 3, 0).astype(np.float64)

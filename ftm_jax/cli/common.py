@@ -1,5 +1,5 @@
-"""What every ``ftm-jax`` subcommand shares: argument helpers, the output check, and finding the hand
-a saved map was made from."""
+"""What every ``ftm-jax`` subcommand shares: argument helpers, the output check, and finding the
+hand a saved map was made from."""
 
 from __future__ import annotations
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ftm_jax.cli.common import hand_for
-from ftm_jax.cli.view import INSTALL_HINT, check_page_output, in_hand_order, load_sources
+from ftm_jax.cli.view import (INSTALL_HINT, check_page_output, hand_to_draw, in_hand_order,
+                              load_sources)
 from ftm_jax.errors import FtmError
 
 
@@ -46,14 +46,14 @@ def run(args) -> int:
     raise FtmError(f"{INSTALL_HINT} ({e})") from None
   out = Path(args.out)
   check_page_output(out, args.force)
-  lod = view_mod.parse_lod(args.lod)
+  lod = view_mod.parse_lod(args.lod, field="--lod")
   labels = [s.strip() for s in args.labels.split(",")]
   if len(labels) != 2 or not all(labels):
     raise FtmError(f"give two names separated by a comma, got {args.labels!r}", field="--labels")
   if args.hand and args.no_hand:
     raise FtmError("give --hand SPEC or --no-hand, not both", field="--no-hand")
   maps_a, maps_b = load_sources([args.a]), load_sources([args.b])
-  hand = None if args.no_hand else hand_for(next(iter(maps_a.values())), Path(args.a), args.hand)
+  hand = hand_to_draw(args, maps_a, Path(args.a))
   maps_a, maps_b = in_hand_order(maps_a, hand), in_hand_order(maps_b, hand)
   stats = compare_mod.report(maps_a, maps_b, out, labels=labels, sources=(args.a, args.b),
                              lod=lod, hand=hand, pose=args.pose, title=args.title,

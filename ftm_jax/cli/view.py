@@ -20,8 +20,8 @@ def add_parser(sub) -> None:
   v = sub.add_parser("view", help="interactive 3D viewer of saved maps (one offline HTML file)",
                      description="Write one self-contained HTML page (plotly.js embedded, works "
                      "offline) showing every finger's reachable voxels in the hand frame, with a "
-                     "checkbox per finger, the metric, a threshold, a slice plane and hover values; "
-                     "the hand is drawn at a chosen pose.")
+                     "checkbox per finger, the metric, a threshold, a slice plane and hover "
+                     "values; the hand is drawn at a chosen pose.")
   v.add_argument("maps", nargs="+", metavar="MAPS",
                  help="saved maps: .npz files and/or directories of them (one map per finger)")
   v.add_argument("-o", "--out", required=True, help="HTML file to write")
@@ -68,6 +68,25 @@ def load_sources(paths) -> dict:
   return maps
 
 
+def hand_to_draw(args, maps: dict, source: Path):
+  """The hand a page draws: None with ``--no-hand``, else ``--hand`` or the one in the maps'
+  metadata (:func:`~ftm_jax.cli.common.hand_for`).
+
+  Raises:
+    FtmError: if both options are given, or the hand cannot be found (saying how to go on).
+  """
+  if args.hand and args.no_hand:
+    raise FtmError("give --hand SPEC or --no-hand, not both", field="--no-hand")
+  if args.no_hand:
+    return None
+  try:
+    return hand_for(next(iter(maps.values())), source, args.hand)
+  except FtmError as e:
+    if args.hand:
+      raise
+    raise FtmError(f"{e}, or --no-hand to draw none") from None
+
+
 def in_hand_order(maps: dict, hand) -> dict:
   """The maps in the hand's finger order (fingers it does not have last), or as given."""
   if hand is None:
@@ -84,12 +103,11 @@ def run(args) -> int:
     raise FtmError(f"{INSTALL_HINT} ({e})") from None
   out = Path(args.out)
   check_page_output(out, args.force)
-  lod = view_mod.parse_lod(args.lod)
+  lod = view_mod.parse_lod(args.lod, field="--lod")
   if args.hand and args.no_hand:
     raise FtmError("give --hand SPEC or --no-hand, not both", field="--no-hand")
   maps = load_sources(args.maps)
-  hand = None if args.no_hand else hand_for(next(iter(maps.values())), Path(args.maps[0]),
-                                            args.hand)
+  hand = hand_to_draw(args, maps, Path(args.maps[0]))
   maps = in_hand_order(maps, hand)
   used = view_mod.resolve_lod(maps, lod)
   view_mod.view(maps, out, metric=args.metric, lod=used, hand=hand, pose=args.pose,

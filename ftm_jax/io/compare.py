@@ -1,5 +1,5 @@
-"""Two designs (or two maps of one hand) compared: per-finger statistics side by side, histograms, and
-the difference of FtM on the voxels both reach, in the viewer of :mod:`ftm_jax.io.view`.
+"""Two designs (or two maps of one hand) compared: per-finger statistics side by side, histograms,
+and the difference of FtM on the voxels both reach, in the viewer of :mod:`ftm_jax.io.view`.
 
 The statistics (:func:`finger_statistics`, :func:`difference`, :func:`compare_maps`) are numpy only;
 :func:`report` writes the self-contained HTML page (plotly, the ``view`` extra). DMI and FtM of two
@@ -331,7 +331,8 @@ def difference_clouds(stats: dict, maps_a: dict, lod, labels=("A", "B")):
     clouds.append(view_mod.Cloud(
         name=n, ijk=ijk, origin=origin, step=step, data=data,
         hovertemplate="<br>".join(lines) + "<extra></extra>", reachable=len(d.ijk),
-        label_at=label_at, label=f"{n} (mean ΔFtM {mean:+.3g} N)"))
+        label_at=label_at, label=f"{n} (mean ΔFtM {mean:+.3g} N)",
+        stride=int(round(step / (maps_a[n].voxel_size * 1000.0)))))
   fields = []
   for i, (k, label, unit) in enumerate(QUANTITIES):
     vals = [s["difference"].delta(k) for s in stats.values() if s["difference"] is not None]
@@ -391,8 +392,8 @@ def report(maps_a, maps_b, path, *, labels=("A", "B"), sources=("", ""), lod="au
   title = title or f"{labels[0]} vs {labels[1]}: FtM maps compared"
   body = [f"<header><h1>{html.escape(title)}</h1></header>\n",
           _sources(maps_a, maps_b, labels, sources),
-          "<h2>Per-finger statistics</h2>\n<p>Over each map's reachable voxels; DMI and FtM of both "
-          "maps of a finger are on one scale, R_ref = max(R_max A, R_max B). Volume: reachable "
+          "<h2>Per-finger statistics</h2>\n<p>Over each map's reachable voxels; DMI and FtM of "
+          "both maps of a finger are on one scale, R_ref = max(R_max A, R_max B). Volume: reachable "
           "voxels times the voxel volume.</p>\n", statistics_table(stats, labels),
           "<h2>Histograms</h2>\n", view_mod.figure_section(histogram_figure(
               maps_a, maps_b, stats, labels), "ftm-histograms")]

@@ -116,10 +116,11 @@ def hand_figure(maps: dict, path, *, field: str = "ftm", max_points: int = 20000
   names = list(maps)
   ncols = max(1, min(columns, len(names)))
   nrows = max(1, -(-len(names) // ncols))
-  fig = plt.figure(figsize=(4.4 * ncols + 1.2, 4.2 * nrows + 0.6))
+  width = 4.4 * ncols + 1.2
+  fig = plt.figure(figsize=(width, 4.2 * nrows + 0.6))
   grid = fig.add_gridspec(nrows, ncols + 1, width_ratios=[1.0] * ncols + [0.05], wspace=0.02,
-                          hspace=0.12, left=0.01, right=0.93, top=0.9 if nrows == 1 else 0.93,
-                          bottom=0.03)
+                          hspace=0.12, left=0.01, right=1 - 0.75 / width,
+                          top=0.9 if nrows == 1 else 0.93, bottom=0.03)
   every = [_field(m, field)[m.reachable] for m in maps.values() if m.num_reachable]
   vmax = float(np.percentile(np.concatenate(every), 99)) if every else 1.0
   vmax = vmax if vmax > 0 else 1.0
@@ -161,12 +162,14 @@ def hand_figure(maps: dict, path, *, field: str = "ftm", max_points: int = 20000
     ax.set_title(f"{name}: {m.num_reachable:,} voxels{top}", fontsize=10, pad=0)
   cax = fig.add_subplot(grid[:, ncols])
   if sc is not None:
+    over = "over all fingers" if len(names) > 1 else "of its voxels"
     fig.colorbar(sc, cax=cax, extend="max",
-                 label=f"{label} ({unit}; scale clipped at the 99th percentile over all fingers)")
+                 label=f"{label} ({unit}; scale clipped at the 99th percentile {over})")
   else:
     cax.axis("off")
-  fig.suptitle(title or f"{label} over every finger's workspace (hand frame, one panel per finger)",
-               fontsize=12)
+  default = (f"{label} over every finger's workspace (hand frame, one panel per finger)"
+             if len(names) > 1 else f"{label} over the workspace (hand frame)")
+  fig.suptitle(title or default, fontsize=12)
   path = Path(path)
   path.parent.mkdir(parents=True, exist_ok=True)
   fig.savefig(path, dpi=110)

@@ -48,9 +48,10 @@ LODS = ("auto", "full", "surface")
 #: ``lod="auto"`` puts every reachable voxel in the page up to this many (over all fingers), and
 #: one voxel in :data:`AUTO_ABOVE_LIMIT` along each axis above it: a finger at 2 mm (30,000-77,000
 #: voxels) or a whole hand at 4 mm is shown in full, the whole hand at 2 mm (229,009 voxels) at
-#: stride 2. The measurements behind it (benchmarks/results/view-page.json, headless Chromium with
-#: software WebGL): the whole-hand 2 mm page is MEASURED-FULL in full, MEASURED-STRIDE at stride 2;
-#: "surface" is no lighter to draw than "full", which draws only the visible (surface) voxels too.
+#: stride 2. Why (README, "Looking at the maps"; benchmarks/results/view-page.json): in full that
+#: page is about four times the size and draws about five times the voxels of stride 2, and turns
+#: about half as fast; "surface" is no lighter to draw than "full" (which draws only the visible,
+#: surface, voxels too), and it loses the interior that a cut shows.
 AUTO_FULL_LIMIT = 100_000
 AUTO_ABOVE_LIMIT = 2
 #: Colour scale of the metrics, and of differences (red: negative, grey: 0, blue: positive; the
@@ -59,9 +60,8 @@ SEQUENTIAL = "Viridis"
 DIVERGING = [[0.0, "#b2182b"], [0.25, "#ef8a62"], [0.5, "#bdbdbd"], [0.75, "#67a9cf"],
              [1.0, "#2166ac"]]
 #: Geom types drawn for the hand (mesh, plane, height-field and SDF geoms are skipped).
-PRIMITIVES = {int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere", int(mujoco.mjtGeom.mjGEOM_CAPSULE):
-              "capsule", int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid",
-              int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder", int(mujoco.mjtGeom.mjGEOM_BOX): "box"}
+PRIMITIVES = {int(getattr(mujoco.mjtGeom, f"mjGEOM_{k.upper()}")): k
+              for k in ("sphere", "capsule", "ellipsoid", "cylinder", "box")}
 HAND_COLOR = "#b9bec6"
 
 
@@ -79,6 +79,7 @@ class Cloud:
     reachable: the cloud's voxel count before the level of detail.
     label_at: (3,) where the cloud's name is written (mm).
     label: the text written there.
+    stride: the level-of-detail stride (markers grow with it, so that sparser voxels still close).
   """
   name: str
   ijk: np.ndarray
@@ -89,6 +90,7 @@ class Cloud:
   reachable: int
   label_at: np.ndarray
   label: str
+  stride: int = 1
 
   @property
   def xyz(self) -> np.ndarray:
@@ -124,8 +126,15 @@ class Field:
 
 # ----------------------------------------------------------------------------- level of detail
 
-def parse_lod(value) -> str | int:
+def parse_lod(value, field: str = "lod") -> str | int:
   """``"auto" | "full" | "surface"`` or a stride ``k >= 2`` (an int or its digits).
+
+  Args:
+    value: the level of detail.
+    field: the name errors give it (the CLI's ``--lod``).
+
+  Returns:
+    The name, or the stride as an int.
 
   Raises:
     FtmError: for anything else.
@@ -138,9 +147,9 @@ def parse_lod(value) -> str | int:
     k = int(value)
   else:
     raise FtmError(f"level of detail must be one of {', '.join(LODS)} or a stride >= 2, got "
-                   f"{value!r}", field="lod")
+                   f"{value!r}", field=field)
   if k < 2:
-    raise FtmError(f"a level-of-detail stride must be >= 2 (1 is 'full'), got {k}", field="lod")
+    raise FtmError(f"a level-of-detail stride must be >= 2 (1 is 'full'), got {k}", field=field)
   return k
 
 
@@ -463,7 +472,8 @@ def map_clouds(maps: dict, lod) -> tuple[list[Cloud], list[Field]]:
     clouds.append(Cloud(name=m.finger, ijk=ijk, origin=origin, step=step, data=data,
                         hovertemplate="<br>".join(lines) + "<extra></extra>",
                         reachable=m.num_reachable, label_at=at,
-                        label=f"{m.finger} (best FtM {best:.3g} N)"))
+                        label=f"{m.finger} (best FtM {best:.3g} N)",
+                        stride=int(round(step / (m.voxel_size * 1000.0)))))
   fields = [make_field(key, f"{label} ({unit})" if unit else label, unit, MAP_COLUMNS.index(key),
                        [np.asarray(getattr(m, key))[m.reachable] for m in maps.values()])
             for key, label, unit in METRICS]
@@ -475,8 +485,8 @@ def map_clouds(maps: dict, lod) -> tuple[list[Cloud], list[Field]]:
 def colorbar_title(f: Field) -> str:
   """A field's colour-bar title, saying where the scale is clipped."""
   clip = "|value|" if f.absolute else "value"
-  return (f"{html.escape(f.title)}<br><span style=\"font-size:10px;color:#5f6368\">scale clipped at "
-          f"the 99th<br>percentile of the {clip}</span>")
+  return (f"{html.escape(f.title)}<br><span style=\"font-size:10px;color:#5f6368\">scale clipped "
+          f"at the 99th<br>percentile of the {clip}</span>")
 
 
 def _bounds(clouds: list[Cloud], extra_points: list[np.ndarray]) -> np.ndarray:
@@ -507,7 +517,7 @@ def build_figure(clouds: list[Cloud], fields: list[Field], *, field: str, extras
     threshold: draw only voxels whose field (``|field|`` for a difference) is at least this.
     cut: a cut, as in :func:`shown_mask`.
     draw: put the voxels in the traces; False leaves them empty for the page's script to fill.
-    marker_size: voxel marker size (px).
+    marker_size: voxel marker size (px) at stride 1 (times ``stride ** 0.6`` above).
     height: figure height (px).
 
   Returns:
@@ -527,7 +537,7 @@ def build_figure(clouds: list[Cloud], fields: list[Field], *, field: str, extras
     fig.add_trace(go.Scatter3d(
         x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], mode="markers", name=c.name, legendgroup=c.name,
         customdata=data, hovertemplate=c.hovertemplate,
-        marker=dict(size=marker_size, symbol="square", color=data[:, fld.column],
+        marker=dict(size=marker_size * c.stride ** 0.6, symbol="square", color=data[:, fld.column],
                     coloraxis="coloraxis", line=dict(width=0))))
   for t in extras:
     fig.add_trace(t)
@@ -612,7 +622,8 @@ def viewer_section(fig: go.Figure, clouds: list[Cloud], fields: list[Field], *, 
   cfg = {"clouds": packed,
          "fields": [{"key": f.key, "title": f.title, "unit": f.unit, "column": f.column,
                      "colorscale": f.colorscale, "cmin": f.cmin, "cmax": f.cmax,
-                     "colorbar_title": colorbar_title(f), "absolute": f.absolute, "quantiles": [float(x) for x in f.quantiles]}
+                     "colorbar_title": colorbar_title(f), "absolute": f.absolute,
+                     "quantiles": [float(x) for x in f.quantiles]}
                     for f in fields],
          "field": [f.key for f in fields].index(field), "plane_trace": len(fig.data) - 1,
          "bounds": bounds, "slice_step": min((c.step for c in clouds), default=1.0)}
@@ -759,8 +770,8 @@ def view(maps, path=None, *, metric: str = "ftm", lod="auto", hand: Hand | None 
   extras = []
   if hand is not None:
     q = resolve_pose(maps, hand, pose)
-    what = {"best": "best-FtM pose", "qpos0": "qpos0"}.get(pose, "given pose") \
-        if isinstance(pose, str) else "given pose"
+    what = ({"best": "best-FtM pose", "qpos0": "qpos0"}[pose] if isinstance(pose, str)
+            else "given pose")
     extras.append(hand_trace(hand, q, f"hand ({what})"))
   first = next(iter(maps.values()))
   title = title or (f"{first.metadata.get('hand', 'hand')}: "

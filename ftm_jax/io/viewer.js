@@ -41,7 +41,9 @@
   }
 
   function nextFrame() {
-    return new Promise(function (r) { requestAnimationFrame(function () { requestAnimationFrame(r); }); });
+    return new Promise(function (r) {
+      requestAnimationFrame(function () { requestAnimationFrame(r); });
+    });
   }
 
   function count(n) { return n.toLocaleString("en-US"); }
@@ -59,16 +61,19 @@
     }
     if (n === 0) lo = hi = [0, 0, 0];
     var dims = [hi[0] - lo[0] + 3, hi[1] - lo[1] + 3, hi[2] - lo[2] + 3];  // one empty layer around
-    var cell = new Int32Array(n), pos = [new Float32Array(n), new Float32Array(n), new Float32Array(n)];
+    var cell = new Int32Array(n);
+    var pos = [new Float32Array(n), new Float32Array(n), new Float32Array(n)];
     var rows = new Array(n);
     for (var j = 0; j < n; j++) {
-      var x = ijk[3 * j] - lo[0] + 1, y = ijk[3 * j + 1] - lo[1] + 1, z = ijk[3 * j + 2] - lo[2] + 1;
+      var x = ijk[3 * j] - lo[0] + 1, y = ijk[3 * j + 1] - lo[1] + 1;
+      var z = ijk[3 * j + 2] - lo[2] + 1;
       cell[j] = (x * dims[1] + y) * dims[2] + z;
       for (var b = 0; b < 3; b++) pos[b][j] = c.origin[b] + c.step * ijk[3 * j + b];
       rows[j] = data.subarray(j * K, (j + 1) * K);
     }
     return {cfg: c, n: n, K: K, data: data, rows: rows, pos: pos, cell: cell,
-            strides: [dims[1] * dims[2], dims[2], 1], grid: new Uint8Array(dims[0] * dims[1] * dims[2]),
+            strides: [dims[1] * dims[2], dims[2], 1],
+            grid: new Uint8Array(dims[0] * dims[1] * dims[2]),
             visible: true, shown: n, drawn: 0, labelShown: true};
   }
 
@@ -122,10 +127,10 @@
     axisSel.appendChild(el("option", {value: "-1"}, "off"));
     AXES.forEach(function (a, i) { axisSel.appendChild(el("option", {value: String(i)}, a)); });
     var modeSel = el("select", {"class": "ftm-slice-mode", "aria-label": "slice mode"});
-    [["layer", "one layer"], ["below", "keep \u2264"], ["above", "keep \u2265"]].forEach(function (m) {
-      modeSel.appendChild(el("option", {value: m[0]}, m[1]));
-    });
-    var posRange = el("input", {type: "range", "class": "ftm-slice-pos", "aria-label": "slice position"});
+    var modes = [["layer", "one layer"], ["below", "keep \u2264"], ["above", "keep \u2265"]];
+    modes.forEach(function (m) { modeSel.appendChild(el("option", {value: m[0]}, m[1])); });
+    var posRange = el("input", {type: "range", "class": "ftm-slice-pos",
+                                "aria-label": "slice position"});
     var posText = el("span", {"class": "ftm-slice-value"}, "");
     [axisSel, modeSel, posRange, posText].forEach(function (e) { sl.appendChild(e); });
     var status = el("div", {"class": "ftm-count"}, "");
@@ -138,7 +143,9 @@
       modeSel.disabled = posRange.disabled = !on;
       if (!on) return;
       var b = cfg.bounds[state.axis];
-      posRange.min = String(b[0]); posRange.max = String(b[1]); posRange.step = String(cfg.slice_step);
+      posRange.min = String(b[0]);
+      posRange.max = String(b[1]);
+      posRange.step = String(cfg.slice_step);
       if (!(state.pos >= b[0] && state.pos <= b[1])) state.pos = 0.5 * (b[0] + b[1]);
       posRange.value = String(state.pos);
       state.pos = +posRange.value;
@@ -166,7 +173,9 @@
         if ((f.absolute ? Math.abs(v) : v) < t) continue;
         if (coord) {
           var d = coord[i] - state.pos;
-          if (state.mode === "layer" ? Math.abs(d) > half : (state.mode === "below" ? d > 1e-6 : d < -1e-6)) continue;
+          var out = state.mode === "layer" ? Math.abs(d) > half
+                    : (state.mode === "below" ? d > 1e-6 : d < -1e-6);
+          if (out) continue;
         }
         pass[i] = 1; grid[cell[i]] = 1; shown++;
       }
@@ -174,7 +183,9 @@
       for (var j = 0; j < n; j++) {
         if (!pass[j]) continue;
         var g = cell[j];
-        if (grid[g - s[0]] && grid[g + s[0]] && grid[g - s[1]] && grid[g + s[1]] && grid[g - 1] && grid[g + 1]) continue;
+        var inner = grid[g - s[0]] && grid[g + s[0]] && grid[g - s[1]] && grid[g + s[1]] &&
+                    grid[g - 1] && grid[g + 1];
+        if (inner) continue;  // hidden behind its six neighbours
         idx[m++] = j;
       }
       var xs = new Float32Array(m), ys = new Float32Array(m), zs = new Float32Array(m);
@@ -193,7 +204,9 @@
       var corners = [[b[u][0], b[w][0]], [b[u][1], b[w][0]], [b[u][1], b[w][1]], [b[u][0], b[w][1]],
                      [b[u][0], b[w][0]]];  // the plane's outline, closed
       var out = [[], [], []];
-      corners.forEach(function (p) { out[a].push(state.pos); out[u].push(p[0]); out[w].push(p[1]); });
+      corners.forEach(function (p) {
+        out[a].push(state.pos); out[u].push(p[0]); out[w].push(p[1]);
+      });
       return out;
     }
 
@@ -270,7 +283,8 @@
     function setVisible(k, on) {
       clouds[k].visible = on;
       boxes[k].checked = on;
-      return Plotly.update(gd, {visible: on}, labelUpdate({}), [clouds[k].cfg.trace]).then(function () {
+      var p = Plotly.update(gd, {visible: on}, labelUpdate({}), [clouds[k].cfg.trace]);
+      return p.then(function () {
         showCounts();
         api.updates += 1;
       });
@@ -303,8 +317,12 @@
     posRange.addEventListener("input", function () { state.pos = +posRange.value; refresh(); });
 
     var api = {state: state, clouds: clouds, gd: gd, updates: 0, firstRenderMs: null,
-               shown: function () { return clouds.map(function (c) { return c.visible ? c.shown : 0; }); },
-               drawn: function () { return clouds.map(function (c) { return c.visible ? c.drawn : 0; }); },
+               shown: function () {
+                 return clouds.map(function (c) { return c.visible ? c.shown : 0; });
+               },
+               drawn: function () {
+                 return clouds.map(function (c) { return c.visible ? c.drawn : 0; });
+               },
                refresh: refresh, setVisible: setVisible};
     window.ftmViewers = window.ftmViewers || {};
     window.ftmViewers[id] = api;
@@ -334,7 +352,9 @@
           var k = cloudOfTrace[ev.curveNumber];
           if (k === undefined) return true;
           var only = clouds.every(function (c, j) { return c.visible === (j === k); });
-          clouds.forEach(function (c, j) { if (c.visible !== (only || j === k)) setVisible(j, only || j === k); });
+          clouds.forEach(function (c, j) {
+            if (c.visible !== (only || j === k)) setVisible(j, only || j === k);
+          });
           return false;
         });
         showCounts();
@@ -349,7 +369,8 @@
   function plain(id) {
     var root = document.getElementById(id);
     var fig = JSON.parse(document.getElementById(id + "-data").textContent);
-    Plotly.newPlot(root, fig.data, fig.layout, {responsive: true, displaylogo: false}).then(function () {
+    var config = {responsive: true, displaylogo: false};
+    Plotly.newPlot(root, fig.data, fig.layout, config).then(function () {
       root.setAttribute("data-ready", "1");
     });
   }

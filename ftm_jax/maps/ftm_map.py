@@ -141,7 +141,8 @@ class FtmMap:
     for key, label, unit in (("fi", "FI", "N"), ("dmi", "DMI", ""), ("jli", "JLI", ""),
                              ("ftm", "FtM", "N")):
       lo, hi = s[key]
-      rows.append((label, f"{lo:.4g} &ndash; {hi:.4g} {unit} (mean {mean(getattr(self, key)):.4g})"))
+      avg = mean(getattr(self, key))
+      rows.append((label, f"{lo:.4g} &ndash; {hi:.4g} {unit} (mean {avg:.4g})"))
     rows.append(("R<sub>max</sub>", f"{self.r_max:.4g} m/s&sup2;"))
     rows.append(("made by", esc(f"{meta.get('method', '?')}, {meta.get('candidates', '?')} "
                                 f"candidates, {meta.get('dtype', '?')}, hand "

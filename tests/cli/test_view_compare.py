@@ -100,7 +100,7 @@ def test_view_errors(saved, tmp_path, case):
       "not_a_map": ([str(tmp_path / "junk.npz")], ["junk.npz"]),
       "empty_dir": ([str(tmp_path / "empty")], ["no .npz"]),
       "twice": ([str(a / "index.npz"), str(a)], ["'index' given twice"]),
-      "lod_word": ([str(a), "--lod", "fast"], ["level of detail", "fast"]),
+      "lod_word": ([str(a), "--lod", "fast"], ["--lod", "level of detail", "fast"]),
       "lod_one": ([str(a), "--lod", "1"], ["stride must be >= 2"]),
       "out_dir": ([str(a), "-o", str(tmp_path)], ["is a directory"]),
       "out_under_file": ([str(a), "-o", str(tmp_path / "file" / "p.html")], ["not a directory"]),
@@ -117,8 +117,8 @@ def test_view_errors(saved, tmp_path, case):
 
 def test_view_without_plotly_says_what_to_install(saved, tmp_path, monkeypatch):
   a, _ = saved
-  for name in [m for m in sys.modules if m == "plotly" or m.startswith(("plotly.", "ftm_jax.io.view",
-                                                                        "ftm_jax.io.compare"))]:
+  gone = ("plotly.", "ftm_jax.io.view", "ftm_jax.io.compare")
+  for name in [m for m in sys.modules if m == "plotly" or m.startswith(gone)]:
     monkeypatch.delitem(sys.modules, name)
   import ftm_jax.io
   for name in ("view", "compare"):  # "from ftm_jax.io import view" would find the attribute
@@ -176,3 +176,14 @@ def test_view_and_compare_real_maps(small_maps, tmp_path):
   rc, out, err = run(["compare", str(d), str(d / "index.npz"), "-o", str(tmp_path / "c.html")])
   assert rc == 0, err
   assert "only in A" in out and "median +0 N" in out
+
+
+def test_view_of_maps_whose_hand_is_gone(toy_maps, tmp_path):
+  """Maps naming a hand that cannot be found: the error says how to go on; --no-hand draws none."""
+  for m in toy_maps(hand="a_hand_elsewhere").values():
+    m.save(tmp_path / "maps" / f"{m.finger}.npz")
+  page = tmp_path / "p.html"
+  rc, _, err = run(["view", str(tmp_path / "maps"), "-o", str(page)])
+  assert_usage_error(rc, err, "cannot find the hand", "--hand SPEC", "--no-hand")
+  rc, out, err = run(["view", str(tmp_path / "maps"), "-o", str(page), "--no-hand"])
+  assert rc == 0 and page.is_file() and "hand '" not in out, err

@@ -126,7 +126,8 @@ def test_report_page_in_a_browser(browser, toy_maps, tmp_path):
   before = bt.pixels(plot)
   bt.assert_drawn(before, "the difference viewer")
   n = bt.updates(browser, "ftm-diff")
-  Select(browser.find_element(By.CSS_SELECTOR, "#ftm-diff select.ftm-field")).select_by_value("djli")
+  select = browser.find_element(By.CSS_SELECTOR, "#ftm-diff select.ftm-field")
+  Select(select).select_by_value("djli")
   bt.settled(browser, "ftm-diff", n)
   assert bt.changed_fraction(before, bt.pixels(plot)) > 0.01
   assert bt.severe(browser) == []

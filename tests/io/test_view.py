@@ -85,8 +85,10 @@ def test_drawn_is_the_visible_surface_of_what_is_shown(toy_maps):
 # --------------------------------------------------------------------------------------- hand
 
 @pytest.mark.parametrize("kind,size,extent", [
-    ("sphere", (0.01, 0, 0), (0.01, 0.01, 0.01)), ("capsule", (0.01, 0.02, 0), (0.01, 0.01, 0.03)),
-    ("cylinder", (0.01, 0.02, 0), (0.01, 0.01, 0.02)), ("box", (0.01, 0.02, 0.03), (0.01, 0.02, 0.03)),
+    ("sphere", (0.01, 0, 0), (0.01, 0.01, 0.01)),
+    ("capsule", (0.01, 0.02, 0), (0.01, 0.01, 0.03)),
+    ("cylinder", (0.01, 0.02, 0), (0.01, 0.01, 0.02)),
+    ("box", (0.01, 0.02, 0.03), (0.01, 0.02, 0.03)),
     ("ellipsoid", (0.01, 0.02, 0.03), (0.01, 0.02, 0.03))])
 def test_primitive_meshes_span_their_geom(kind, size, extent):
   v, f = V.primitive_mesh(kind, size)
@@ -100,7 +102,7 @@ def test_primitive_meshes_span_their_geom(kind, size, extent):
 
 def test_hand_geometry_is_in_the_hand_frame():
   """Menagerie's hand has a hand frame unlike its world frame: each fingertip (hand frame, MuJoCo C
-  kinematics) lies within a few mm of the drawn geoms, and the geom count is the model's primitives."""
+  kinematics) lies within a few mm of the drawn geoms."""
   from ftm_jax.hand.model import load_hand
   from ftm_jax.hand.mujoco_c import mujoco_kinematics
   spec = Path(__file__).resolve().parents[2] / "assets/examples/menagerie_shadow_hand.toml"
@@ -165,6 +167,18 @@ def test_figure_holds_the_maps_values(toy_maps, hand):
   assert len(fi) == sum(len(t.x) for t in fig.data[:2])
   thr = V.view(maps, threshold=float(np.percentile(maps["index"].ftm[maps["index"].reachable], 80)))
   assert len(thr.data[0].x) < len(fig.data[0].x) and not thr.layout.updatemenus
+  z = float(np.median(clouds[0].xyz[:, 2]))
+  cut = V.view(maps, cut=("z", z, "layer"))
+  assert len(cut.data[0].z) > 0 and np.all(np.abs(np.asarray(cut.data[0].z) - z) <= 2.0)
+
+
+def test_the_package_face_offers_view(toy_maps):
+  """``ftm_jax.view`` (the notebook entry point) is this module's view, returning a figure."""
+  import ftm_jax
+  import plotly.graph_objects as go
+  assert ftm_jax.view is V.view and "view" in dir(ftm_jax)
+  fig = ftm_jax.view(toy_maps()["index"])
+  assert isinstance(fig, go.Figure) and fig.data[0].name == "index"
 
 
 def test_view_errors(toy_maps, tmp_path):
@@ -288,7 +302,8 @@ def test_page_draws_and_its_controls_change_the_picture(browser, toy_maps, hand,
 
   # a slice: one layer across Z, moved (the slider) to the middle of the index finger's voxels
   n = bt.updates(browser)
-  Select(browser.find_element(By.CSS_SELECTOR, "#ftm-view select.ftm-slice-axis")).select_by_value("2")
+  Select(browser.find_element(By.CSS_SELECTOR, "#ftm-view select.ftm-slice-axis")
+         ).select_by_value("2")
   bt.settled(browser, "ftm-view", n)
   n = bt.updates(browser)
   z = float(np.median(clouds[0].xyz[:, 2]))
