@@ -6,27 +6,32 @@
     ftm-jax pose  MAP X Y Z [--hand SPEC] [--json]          (ftm_jax.cli.pose)
     ftm-jax grasp [--object sphere --radius R --fingers a,b,c] [--maps DIR] [--pso]
                                                             (ftm_jax.cli.grasp)
+    ftm-jax view  MAPS... -o maps.html [--lod L] [--hand SPEC | --no-hand]
+                                                            (ftm_jax.cli.view)
+    ftm-jax compare A B -o report.html [--labels A,B]       (ftm_jax.cli.compare)
 
 Errors in what the user gave (a spec, a file, an argument) print one ``error:`` line naming the file,
 the finger and the field or option, and exit with status 2, without a traceback. Every argument and
 every output path is checked before any computation starts (:mod:`ftm_jax.cli.common`). Outputs are
 written all together or not at all (:class:`ftm_jax.files.Outputs`); nothing existing is overwritten
 unless ``--force`` is given; Ctrl-C leaves the output directory as it was and prints one
-``interrupted:`` line, status 130. Each command imports what it computes with (MuJoCo, the maps)
-only when it runs. ``python -m ftm_jax.cli`` is the same command.
+``interrupted:`` line, status 130. Each command imports what it computes with (JAX, MuJoCo, plotly)
+only when it runs, so ``--help`` answers at once; ``view`` and ``compare`` say what to install when
+plotly is missing. ``python -m ftm_jax.cli`` is the same command.
 """
 
 from __future__ import annotations
 
 import sys
 
-from ftm_jax.cli import grasp, pose
+from ftm_jax.cli import compare, grasp, pose
 from ftm_jax.cli import map as map_command
 from ftm_jax.cli import plot as plot_command
+from ftm_jax.cli import view as view_command
 from ftm_jax.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, Interrupted, Parser
 from ftm_jax.errors import FtmError
 
-COMMANDS = (map_command, plot_command, pose, grasp)
+COMMANDS = (map_command, plot_command, pose, grasp, view_command, compare)
 
 
 def build_parser() -> Parser:

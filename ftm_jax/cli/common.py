@@ -509,3 +509,25 @@ def transaction(outputs: files.Outputs):
 def warn(message: str) -> None:
   """One ``warning:`` line on stderr."""
   print(f"warning: {message}", file=sys.stderr, flush=True)
+
+
+def hand_for(ftm_map, source, override=None):
+  """The hand a saved map was made from: ``override`` (a spec path or bundled name) if given, else
+  the map's ``hand_source`` if that file exists, else its bundled hand by name.
+
+  Raises:
+    FtmError: if none of these can be found, saying to pass ``--hand SPEC``.
+  """
+  from ftm_jax.hand.model import BUNDLED, load_hand
+  if override:
+    return load_hand(override)
+  meta = ftm_map.metadata or {}
+  path = meta.get("hand_source")
+  if path and Path(path).is_file():
+    return load_hand(Path(path))
+  name = meta.get("hand")
+  if name in BUNDLED:
+    return load_hand(name)
+  raise FtmError(f"cannot find the hand the map was made from (hand_source {path!r} does not "
+                 f"exist, hand {name!r} is not bundled); pass --hand SPEC", source=source,
+                 field="hand_source")

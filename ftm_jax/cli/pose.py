@@ -39,22 +39,6 @@ def add_parser(sub) -> None:
   po.set_defaults(func=run)
 
 
-def _hand_for(ftm_map, source: Path, override):
-  from ftm_jax.hand.model import BUNDLED, load_hand
-  if override:
-    return load_hand(override)
-  meta = ftm_map.metadata or {}
-  path = meta.get("hand_source")
-  if path and Path(path).is_file():
-    return load_hand(Path(path))
-  name = meta.get("hand")
-  if name in BUNDLED:
-    return load_hand(name)
-  raise FtmError(f"cannot find the hand the map was made from (hand_source {path!r} does not "
-                 f"exist, hand {name!r} is not bundled); pass --hand SPEC", source=source,
-                 field="hand_source")
-
-
 def run(args) -> int:
   """``ftm-jax pose MAP X Y Z``: print the refined best pose and its metrics.
 
@@ -68,7 +52,7 @@ def run(args) -> int:
   from ftm_jax.maps.pose import TOLERANCE, PoseResult, best_pose, check_map_hand
   src = Path(args.map)
   ftm_map = load_map(src)
-  hand = _hand_for(ftm_map, src, args.hand)
+  hand = common.hand_for(ftm_map, src, args.hand)
   check_map_hand(ftm_map, hand)
   built_from = (ftm_map.metadata or {}).get("hand_spec")
   if built_from is not None and built_from != hand.spec_text:
