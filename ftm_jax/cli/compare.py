@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ftm_jax.cli import common
 from ftm_jax.cli.view import (INSTALL_HINT, check_page_output, hand_to_draw, in_hand_order,
                               load_sources)
 from ftm_jax.errors import FtmError
@@ -20,14 +21,19 @@ def add_parser(sub) -> None:
                      "and B side by side (reachable volume, FtM mean and percentiles, FI and DMI "
                      "ranges), FtM histograms, and FtM B - A on the voxels both reach in the 3D "
                      "viewer.")
-  c.add_argument("a", metavar="A", help="design A: a saved map (.npz) or a directory of maps")
-  c.add_argument("b", metavar="B", help="design B: a saved map (.npz) or a directory of maps")
-  c.add_argument("-o", "--out", required=True, help="HTML file to write")
+  c.add_argument("a", metavar="A",
+                 type=common.PathArg("file_or_dir", "a map file (.npz) or a directory of maps"),
+                 help="design A: a saved map (.npz) or a directory of maps")
+  c.add_argument("b", metavar="B",
+                 type=common.PathArg("file_or_dir", "a map file (.npz) or a directory of maps"),
+                 help="design B: a saved map (.npz) or a directory of maps")
+  c.add_argument("-o", "--out", required=True,
+                 type=common.PathArg("out_file", "an HTML file name"), help="HTML file to write")
   c.add_argument("--labels", default="A,B", help="the two designs' names, comma-separated "
                  "(default A,B)")
   c.add_argument("--lod", default="auto", help="level of detail of the difference viewer: auto "
                  "(default), full, surface or a stride K >= 2")
-  c.add_argument("--hand", default=None, help="hand spec TOML or bundled name to draw (default: "
+  c.add_argument("--hand", default=None, type=common.HandArg(), help="hand spec TOML or bundled name to draw (default: "
                  "from A's metadata)")
   c.add_argument("--no-hand", action="store_true", help="do not draw the hand")
   c.add_argument("--pose", choices=("best", "qpos0"), default="best",

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ftm_jax.cli import common
 from ftm_jax.cli.common import hand_for, prepare_outputs
 from ftm_jax.errors import FtmError
 
@@ -23,13 +24,15 @@ def add_parser(sub) -> None:
                      "checkbox per finger, the metric, a threshold, a slice plane and hover "
                      "values; the hand is drawn at a chosen pose.")
   v.add_argument("maps", nargs="+", metavar="MAPS",
+                 type=common.PathArg("file_or_dir", "a map file (.npz) or a directory of maps"),
                  help="saved maps: .npz files and/or directories of them (one map per finger)")
-  v.add_argument("-o", "--out", required=True, help="HTML file to write")
+  v.add_argument("-o", "--out", required=True,
+                 type=common.PathArg("out_file", "an HTML file name"), help="HTML file to write")
   v.add_argument("--metric", choices=("ftm", "fi", "dmi", "jli"), default="ftm",
                  help="initial colouring (default ftm; the page switches it)")
   v.add_argument("--lod", default="auto", help="level of detail: auto (default), full, surface, "
                  "or a stride K >= 2 (every K-th voxel along each axis); see the README")
-  v.add_argument("--hand", default=None, help="hand spec TOML or bundled name to draw (default: "
+  v.add_argument("--hand", default=None, type=common.HandArg(), help="hand spec TOML or bundled name to draw (default: "
                  "from the maps' metadata)")
   v.add_argument("--no-hand", action="store_true", help="do not draw the hand")
   v.add_argument("--pose", choices=("best", "qpos0"), default="best",

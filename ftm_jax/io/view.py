@@ -680,6 +680,9 @@ def write_page(path, text: str, *, overwrite: bool = False) -> Path:
     raise FtmError("file exists; pass overwrite=True (CLI: --force) to replace it", source=path)
   try:
     path.parent.mkdir(parents=True, exist_ok=True)
+  except OSError as e:
+    raise FtmError(f"cannot write the page: {e.strerror or e}", source=path) from None
+  try:
     files.write_text(path, text, overwrite=overwrite)
   except FileExistsError:
     raise FtmError("file exists; pass overwrite=True (CLI: --force) to replace it",

@@ -39,7 +39,8 @@ class Started(Exception):
 COMPUTE = [("ftm_jax.maps.build", "build_map"), ("ftm_jax.maps", "build_map"),
            ("ftm_jax.grasp.search", "optimize_grasp"), ("ftm_jax.maps.pose", "best_pose"),
            ("ftm_jax.io.plots", "slice_figure"), ("ftm_jax.io.plots", "hand_figure"),
-           ("ftm_jax.cache", "program"), ("ftm_jax.cache", "compiled")]
+           ("ftm_jax.cache", "program"), ("ftm_jax.cache", "compiled"),
+           ("ftm_jax.io.view", "view"), ("ftm_jax.io.compare", "report")]
 
 
 def subcommands() -> dict[str, argparse.ArgumentParser]:
@@ -71,6 +72,8 @@ BASELINES = {
     "plot": ({"map": "{map}"}, ["--out", "{out}/fig.png"]),
     "pose": ({"map": "{map}", "x": "0.07", "y": "0", "z": "-0.05"}, []),
     "grasp": ({}, ["--maps", "{maps}", "--out", "{out}", "--quiet", "--no-plot"]),
+    "view": ({"maps": "{maps}"}, ["--out", "{out}/maps.html"]),
+    "compare": ({"a": "{maps}", "b": "{map}"}, ["--out", "{out}/report.html"]),
 }
 #: Options probed on another command line (grasp's map-building options need no --maps).
 BASELINE_FOR = {("grasp", "voxel_size"): ({}, ["--out", "{out}", "--quiet", "--no-plot"]),

@@ -96,7 +96,7 @@ def test_view_errors(saved, tmp_path, case):
   (tmp_path / "file").write_text("keep")
   argv, words = {
       "missing": ([str(tmp_path / "none.npz")], ["none.npz", "not found"]),
-      "directory": ([str(tmp_path)], ["junk.npz", "not a readable"]),
+      "directory": ([str(tmp_path)], ["junk.npz", "not an ftm_jax map"]),
       "not_a_map": ([str(tmp_path / "junk.npz")], ["junk.npz"]),
       "empty_dir": ([str(tmp_path / "empty")], ["no .npz"]),
       "twice": ([str(a / "index.npz"), str(a)], ["'index' given twice"]),
