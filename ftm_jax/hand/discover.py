@@ -12,10 +12,15 @@ review:
 * each finger's inputs: ``coupling = "mjcf"`` when MJCF actuators act on it (their limits where the
   MJCF gives them; the spec must give the rest);
 * the hand frame, given relative to the palm body: X from the palm toward the fingers' bases, Z
-  against the fingers' flexion (the palm faces -Z), Y = Z x X; the origin at the index finger's
+  against the way the fingertips move when the straight fingers (every joint at the end of its range
+  nearest 0) begin to flex (the palm faces -Z), Y = Z x X; the origin at the index finger's
   first joint (else at the centroid of the fingers' first joints): the paper's frame;
-* each finger's FMV: the direction its fingertip moves when every joint flexes at mid-range (a joint
-  flexes toward the larger side of its range; a symmetric one, abduction, not at all).
+* each finger's FMV: the direction its fingertip moves when the straight finger (every joint at the
+  end of its range nearest 0) flexes, every joint at once (a joint flexes toward the larger side of
+  its range; a symmetric one, abduction, not at all; coupled joints follow their equalities). This
+  is how the paper's FMVs of the Shadow Hand's fingers read, [0, 0, -1]: the same direction taken
+  at mid-range, where the finger is curled, points back along -X (88 degrees away on the bundled
+  index finger), so it is not used.
 
 References:
   Li et al. 2024, Sec. IV (the hand frame and the FMVs of the Shadow Hand).
@@ -23,6 +28,7 @@ References:
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -33,7 +39,7 @@ import mujoco
 import numpy as np
 
 from ftm_jax.errors import FtmError
-from ftm_jax.hand import mjcf
+from ftm_jax.hand import mjcf, spec_file
 from ftm_jax.hand.mjcf_assets import compile_model
 
 _SCALAR = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
@@ -64,6 +70,7 @@ class FoundHand(NamedTuple):
   rotation: np.ndarray
   origin: np.ndarray
   fingers: tuple[FoundFinger, ...]
+  name: str = ""
 
 
 def _children(m):
@@ -198,7 +205,18 @@ def discover(path) -> FoundHand:
     x_axis = palm_rot[:, 2]
   x_axis = x_axis / np.linalg.norm(x_axis)
   jacp = np.zeros((3, m.nv))
-  flex_dirs, found = {}, []
+  # the palm's normal: where the fingertips move when the fingers flex from straight (every joint
+  # at the end of its range nearest 0); at mid-range a curled finger's tip moves back along X
+  q_ext = np.array(m.qpos0, np.float64)
+  for _, jids, _ in chains:
+    for j in jids:
+      lo, hi = m.jnt_range[j] if m.jnt_limited[j] else (0.0, 0.0)
+      q_ext[m.jnt_qposadr[j]] = min(max(0.0, lo), hi)
+  d_ext = mujoco.MjData(m)
+  d_ext.qpos[:] = q_ext
+  mujoco.mj_forward(m, d_ext)
+  normal_dirs = {}
+  found = []
   for n, (bodies, jids, _) in zip(names, chains):
     leaf = bodies[-1]
     sites = [s for s in range(m.nsite) if int(m.site_bodyid[s]) == leaf]
@@ -223,7 +241,6 @@ def discover(path) -> FoundHand:
     lo = np.array([m.jnt_range[j, 0] for j in jids])
     hi = np.array([m.jnt_range[j, 1] for j in jids])
     s = _flexion(lo, hi)
-    mujoco.mj_jac(m, d, jacp, None, point, leaf)
     dofs = [int(m.jnt_dofadr[j]) for j in jids]
     coupling = mjcf.joint_coupling(m, jids)
     if coupling is not None:  # flex the free joints; the coupled ones follow
@@ -234,8 +251,10 @@ def discover(path) -> FoundHand:
         flexed[dep.joint] = slope * flexed[dep.source] if dep.source >= 0 else sum(
             a * flexed[j] for j, a in dep.linear)
       s = flexed
+    tip_ext = d_ext.xpos[leaf] + d_ext.xmat[leaf].reshape(3, 3) @ offset
+    mujoco.mj_jac(m, d_ext, jacp, None, tip_ext, leaf)
     flex = jacp[:, dofs] @ s
-    flex_dirs[n] = flex / max(np.linalg.norm(flex), 1e-12)
+    normal_dirs[n] = flex / max(np.linalg.norm(flex), 1e-12)
     acts, limits = (), ()
     try:
       inputs, lim = mjcf.inputs(m, jids, mode="mjcf", samples=[qmid])
@@ -247,8 +266,8 @@ def discover(path) -> FoundHand:
                   acts, limits, tuple(m.joint(jids[dep.joint]).name for dep in
                                       (coupling.dependent if coupling else ()))))
   # Z against the fingers' flexion, orthogonal to X
-  flex_mean = np.mean([v for n, v in flex_dirs.items() if n != "thumb"] or list(flex_dirs.values()),
-                      axis=0)
+  flex_mean = np.mean([v for n, v in normal_dirs.items() if n != "thumb"]
+                      or list(normal_dirs.values()), axis=0)
   z_axis = -(flex_mean - (flex_mean @ x_axis) * x_axis)
   if np.linalg.norm(z_axis) < 1e-9:
     z_axis = np.cross(x_axis, [0.0, 0.0, 1.0] if abs(x_axis[2]) < 0.9 else [1.0, 0.0, 0.0])
@@ -260,10 +279,12 @@ def discover(path) -> FoundHand:
   origin = palm_rot.T @ (origin_world - palm_pos)
   out = []
   for n, joints, tip_site, tip_body, offset, acts, limits, coupled in found:
-    fmv = frame_world.T @ flex_dirs[n]
+    fmv = frame_world.T @ normal_dirs[n]
     out.append(FoundFinger(n, joints, tip_site, tip_body, np.asarray(offset), acts, limits,
                            fmv / np.linalg.norm(fmv), coupled))
-  return FoundHand(path, m.body(palm).name, rotation, origin, tuple(out))
+  model_name = m.names.split(b"\0", 1)[0].decode("utf-8", "replace")
+  return FoundHand(path, m.body(palm).name, rotation, origin, tuple(out),
+                   model_name or path.stem)
 
 
 def _vec(x, digits=6) -> str:
@@ -273,18 +294,15 @@ def _vec(x, digits=6) -> str:
 def spec_text(found: FoundHand, spec_path) -> str:
   """The commented TOML hand spec of a :class:`FoundHand`, with the MJCF relative to the spec."""
   spec_path = Path(spec_path).resolve()
-  try:
-    rel = Path(found.model.resolve()).relative_to(spec_path.parent)
-  except ValueError:
-    rel = Path(_relpath(found.model.resolve(), spec_path.parent))
+  mjcf_value = _mjcf_value(found.model, spec_path)
   lines = [
       f"# ftm_jax hand spec written by `ftm-jax init` from {found.model.name}: REVIEW IT.",
       "# Every value below was found in the model as docs/conventions.md and ftm_jax.hand.discover",
       "# describe; check the fingers, tips, frame and FMVs (`ftm-jax inspect SPEC` prints them)",
       "# and give the force limits the model does not state.",
       "schema = 1",
-      f"name = {found.model.stem!r}".replace("'", '"'),
-      f"mjcf = \"{rel.as_posix()}\"",
+      f"name = {_toml_string(found.name or found.model.stem)}",
+      f"mjcf = {_toml_string(mjcf_value)}",
       "",
       "# The paper's hand frame (palm facing -Z, fingers along +X, Y = Z x X), given in the palm",
       f"# body's frame: columns of `rotation` are the hand's X, Y, Z axes in {found.palm!r}",
@@ -310,14 +328,14 @@ def spec_text(found: FoundHand, spec_path) -> str:
       lines.append(f"# {', '.join(f.coupled)} follow(s) the other joints by the MJCF's equality "
                    "constraints")
     if f.actuators:
-      lines.append("coupling = \"mjcf\"   # moment arms from the MJCF's tendons and actuators: "
-                   + ", ".join(f.actuators))
+      lines.append("# moment arms from the MJCF's tendons and actuators: " + ", ".join(f.actuators))
+      lines.append("coupling = \"mjcf\"")
       lo = [a for a, _ in f.limits]
       hi = [b for _, b in f.limits]
       if any(math.isnan(v) for v in lo + hi):
-        lines.append("# the MJCF gives no force range for some inputs: give one value per input "
-                     "(N; N m for a joint actuator), in the order above; tendons only pull (f_min "
-                     "= 0)")
+        lines.append("# the MJCF gives no force range for some inputs: give one value per input")
+        lines.append("# (N; N m for a joint actuator), in the order above; tendons only pull "
+                     "(f_min = 0)")
         lines.append("# f_min = [" + ", ".join("0.0" if math.isnan(v) else f"{v:g}" for v in lo)
                      + "]")
         lines.append("# f_max = [" + ", ".join("?" if math.isnan(v) else f"{v:g}" for v in hi)
@@ -329,10 +347,31 @@ def spec_text(found: FoundHand, spec_path) -> str:
                    "joint, or a preset C4/C5),")
       lines.append("# moment_arm (m) and f_min/f_max (N)")
       lines.append("coupling = \"mjcf\"")
-    lines.append(f"fmv = {_vec(f.fmv, 4)}   # where the fingertip moves when it flexes (hand frame)")
+    lines.append(f"fmv = {_vec(f.fmv, 4)}   # where the straight finger's tip moves as it flexes (hand frame)")
     lines.append("")
   return "\n".join(lines)
 
 
-def _relpath(target: Path, start: Path) -> str:
-  return os.path.relpath(str(target), str(start))
+def _toml_string(text: str) -> str:
+  """A TOML basic string (JSON's escapes are TOML's)."""
+  return json.dumps(text, ensure_ascii=False)
+
+
+def _mjcf_value(model: Path, spec_path: Path) -> str:
+  """How the spec names the model: ``menagerie:...`` when it lies under the Menagerie root
+  (:func:`~ftm_jax.hand.spec_file.menagerie_root`), else relative to the spec's directory (absolute
+  on another drive)."""
+  target = model.absolute()
+  try:
+    root = spec_file.menagerie_root(spec_path).absolute()
+  except FtmError:
+    root = None
+  if root is not None:
+    try:
+      return spec_file.MENAGERIE_PREFIX + target.relative_to(root).as_posix()
+    except ValueError:
+      pass
+  try:
+    return Path(os.path.relpath(str(target), str(spec_path.parent))).as_posix()
+  except ValueError:  # another drive (Windows)
+    return target.as_posix()

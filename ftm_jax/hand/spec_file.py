@@ -5,7 +5,8 @@ Format (``schema = 1``)::
 
     schema = 1
     name = "my_hand"
-    mjcf = "my_hand.xml"                 # relative to this file
+    mjcf = "my_hand.xml"                 # relative to this file, or "menagerie:DIR/FILE.xml" in
+                                         # the checkout $FTM_JAX_MENAGERIE names
 
     [frame]                              # the hand frame used for maps; all keys optional
     body = "palm"                        # frame given relative to this body at the reference pose
@@ -45,6 +46,7 @@ References:
 
 from __future__ import annotations
 
+import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -398,6 +400,63 @@ def read_spec(path) -> HandSpecFile:
   return parse_spec(raw, path)
 
 
+#: The environment variable naming the user's MuJoCo Menagerie checkout (``menagerie:`` paths).
+MENAGERIE_ENV = "FTM_JAX_MENAGERIE"
+#: How an ``mjcf`` value inside the Menagerie begins: ``menagerie:shadow_hand/right_hand.xml``.
+MENAGERIE_PREFIX = "menagerie:"
+
+
+def source_tree_menagerie() -> Path | None:
+  """The source tree's stand-in for a Menagerie checkout (``tests/fixtures/menagerie``: the test
+  fixtures under the Menagerie's own paths), or None where ftm_jax is installed without its tests."""
+  root = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "menagerie"
+  return root if root.is_dir() else None
+
+
+def menagerie_root(spec_path=None) -> Path:
+  """Where ``menagerie:`` paths resolve: ``$FTM_JAX_MENAGERIE`` (a checkout of
+  github.com/google-deepmind/mujoco_menagerie), else the source tree's fixtures.
+
+  Args:
+    spec_path: the spec asking (errors name it).
+
+  Returns:
+    The directory.
+
+  Raises:
+    FtmError: when neither exists, saying to set the variable.
+  """
+  env = os.environ.get(MENAGERIE_ENV)
+  if env:
+    root = Path(env).expanduser()
+    if not root.is_dir():
+      raise _err(f"${MENAGERIE_ENV} is {env!r}, which is not a directory; set it to your "
+                 "mujoco_menagerie checkout", spec_path, fld="mjcf")
+    return root
+  root = source_tree_menagerie()
+  if root is None:
+    raise _err(f"a 'menagerie:' path needs ${MENAGERIE_ENV} set to your mujoco_menagerie checkout "
+               "(git clone https://github.com/google-deepmind/mujoco_menagerie)", spec_path,
+               fld="mjcf")
+  return root
+
+
+def resolve_mjcf(text: str, spec_path) -> Path:
+  """The MJCF file an ``mjcf`` value names: ``menagerie:DIR/FILE.xml`` under :func:`menagerie_root`,
+  else a path relative to the spec's directory (or absolute).
+
+  Args:
+    text: the value as written.
+    spec_path: the spec file.
+
+  Returns:
+    The resolved path (not checked to exist).
+  """
+  if text.startswith(MENAGERIE_PREFIX):
+    return (menagerie_root(spec_path) / text[len(MENAGERIE_PREFIX):]).resolve()
+  return (Path(spec_path).parent / text).resolve()
+
+
 def parse_spec(raw: dict, path) -> HandSpecFile:
   """Check a spec already read from TOML (:func:`read_spec` without the file reading).
 
@@ -428,7 +487,7 @@ def parse_spec(raw: dict, path) -> HandSpecFile:
   if "mjcf" not in raw or not isinstance(raw["mjcf"], str):
     raise _err("is required: the MJCF file, relative to the spec", path, fld="mjcf")
   try:
-    mjcf = (path.parent / raw["mjcf"]).resolve()
+    mjcf = resolve_mjcf(raw["mjcf"], path)
     found = mjcf.is_file()
   except (OSError, ValueError) as e:  # a name the OS rejects (an embedded NUL, too long)
     raise _err(f"not a usable file name {raw['mjcf']!r}: {e}", path, fld="mjcf") from None
