@@ -1,5 +1,7 @@
 """The ``ftm-jax`` command line.
 
+    ftm-jax init  MODEL.xml [-o SPEC.toml]                  (ftm_jax.cli.init)
+    ftm-jax inspect HAND [--json]                           (ftm_jax.cli.inspect)
     ftm-jax map   [--hand SPEC] [--finger a,b] [--voxel-size M] [--candidates N] [--refine K]
                   [--out DIR]                               (ftm_jax.cli.map)
     ftm-jax plot  MAP_OR_DIR --out FIG.png                  (ftm_jax.cli.plot)
@@ -23,15 +25,19 @@ plotly is missing. ``python -m ftm_jax.cli`` is the same command.
 from __future__ import annotations
 
 import sys
+import warnings
 
 from ftm_jax.cli import compare, grasp, pose
+from ftm_jax.cli import init as init_command
+from ftm_jax.cli import inspect as inspect_command
 from ftm_jax.cli import map as map_command
 from ftm_jax.cli import plot as plot_command
 from ftm_jax.cli import view as view_command
 from ftm_jax.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, Interrupted, Parser
 from ftm_jax.errors import FtmError
 
-COMMANDS = (map_command, plot_command, pose, grasp, view_command, compare)
+COMMANDS = (init_command, inspect_command, map_command, plot_command, pose, grasp, view_command,
+            compare)
 
 
 def build_parser() -> Parser:
@@ -64,6 +70,12 @@ def error_line(e: FtmError) -> str:
   return " ".join(text.split())
 
 
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+  """Show a warning the library raised while a command runs as one ``warning:`` line on stderr
+  (its text names the file and the finger), not Python's ``file:line: Category`` form."""
+  print(f"warning: {' '.join(str(message).split())}", file=sys.stderr, flush=True)
+
+
 def main(argv=None) -> int:
   """Run ``ftm-jax`` with ``argv`` (default ``sys.argv[1:]``).
 
@@ -83,7 +95,9 @@ def main(argv=None) -> int:
     print("interrupted", file=sys.stderr)
     return EXIT_INTERRUPTED
   try:
-    return args.func(args)
+    with warnings.catch_warnings():
+      warnings.showwarning = _warning_line
+      return args.func(args)
   except FtmError as e:
     print(f"error: {error_line(e)}", file=sys.stderr)
     return EXIT_USAGE

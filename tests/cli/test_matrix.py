@@ -40,7 +40,8 @@ COMPUTE = [("ftm_jax.maps.build", "build_map"), ("ftm_jax.maps", "build_map"),
            ("ftm_jax.grasp.search", "optimize_grasp"), ("ftm_jax.maps.pose", "best_pose"),
            ("ftm_jax.io.plots", "slice_figure"), ("ftm_jax.io.plots", "hand_figure"),
            ("ftm_jax.cache", "program"), ("ftm_jax.cache", "compiled"),
-           ("ftm_jax.io.view", "view"), ("ftm_jax.io.compare", "report")]
+           ("ftm_jax.io.view", "view"), ("ftm_jax.io.compare", "report"),
+           ("ftm_jax.hand.discover", "discover"), ("ftm_jax.hand.actuation", "format_report")]
 
 
 def subcommands() -> dict[str, argparse.ArgumentParser]:
@@ -73,6 +74,8 @@ BASELINES = {
     "pose": ({"map": "{map}", "x": "0.07", "y": "0", "z": "-0.05"}, []),
     "grasp": ({}, ["--maps", "{maps}", "--out", "{out}", "--quiet", "--no-plot"]),
     "view": ({"maps": "{maps}"}, ["--out", "{out}/maps.html"]),
+    "init": ({"model": "{model}"}, ["--out", "{out}/hand.toml"]),
+    "inspect": ({"hand": "shadow"}, []),
     "compare": ({"a": "{maps}", "b": "{map}"}, ["--out", "{out}/report.html"]),
 }
 #: Options probed on another command line (grasp's map-building options need no --maps).
@@ -109,9 +112,11 @@ def env(tmp_path_factory, tiny_maps):
     m.save(maps / f"{n}.npz")
   single = root / "index.npz"
   tiny_maps["index"].save(single)
+  model = root / "hand.xml"
+  model.write_text("<mujoco/>")
   regular = root / "regular_file"
   regular.write_text("a file, not a directory\n")
-  return {"maps": maps, "map": single, "file": regular, "root": root}
+  return {"maps": maps, "map": single, "file": regular, "root": root, "model": model}
 
 
 @pytest.fixture
