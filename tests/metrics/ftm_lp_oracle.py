@@ -86,12 +86,23 @@ def _ray_block_lp(maps, rhs, f_min, f_max):
   Returns z (r,). Falls back to one LP per block if the joint LP is not optimal, so a block that is
   infeasible (the ray misses P) gives nan and one that is unbounded gives inf.
   """
+  return ray_block_lp(maps, rhs, [(0.0, None)] + list(zip(f_min, f_max)))
+
+
+def ray_block_lp(maps, rhs, bounds):
+  """max sum z_i s.t. maps[i] x_i = rhs[i], x_i within ``bounds`` (one (lo, hi) per column of a
+  block, shared by the blocks; None: unbounded), z_i = x_i[0].
+
+  Returns z (r,): the blocks share no variable, so maximising the sum maximises each. If the joint
+  LP is not optimal, one LP per block: nan where a block is infeasible, inf where it is unbounded.
+  """
   r = len(maps)
   nv = maps[0].shape[1]
+  assert len(bounds) == nv
   a_eq = sp.block_diag(maps, format="csr")
   cost = np.zeros(r * nv)
   cost[::nv] = -1.0
-  bounds = ([(0.0, None)] + list(zip(f_min, f_max))) * r
+  bounds = list(bounds) * r
   res = linprog(cost, A_eq=a_eq, b_eq=np.concatenate(rhs), bounds=bounds, method="highs",
                 options=HIGHS)
   if res.status == 0:
