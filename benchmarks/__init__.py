@@ -18,7 +18,9 @@ Sub-benchmarks (one module each, see :data:`SUBBENCHMARKS`):
 * ``design``: nullspace refinement gain, design gradients against finite differences, moment-arm
   optimisation (``benchmarks/bench_design.py``);
 * ``lp``: the fixed-iteration LP path for general tendon limits against the exact zonotope path and
-  HiGHS (``benchmarks/bench_lp.py``).
+  HiGHS (``benchmarks/bench_lp.py``);
+* ``tendon``: maps with C(q) from MJCF tendons against the same model with a constant typed C
+  (``benchmarks/bench_tendon.py``).
 
 Each writes ``benchmarks/results/<name>-<device>-<dtype>.json``; ``python -m benchmarks.make_table``
 turns those files into a Markdown table. Shared machinery lives in :mod:`benchmarks.common`, every
@@ -37,4 +39,5 @@ SUBBENCHMARKS = {
     "grasp": "benchmarks.bench_grasp",
     "design": "benchmarks.bench_design",
     "lp": "benchmarks.bench_lp",
+    "tendon": "benchmarks.bench_tendon",
 }

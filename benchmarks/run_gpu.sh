@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # GPU benchmark run on a lent machine (see README "Benchmarks"): installs the carried
 # mujoco / mujoco-mjx wheels from .whl/ into /tmp/site, then runs the chosen stages and copies
-# every GPU result file to $OUT.  Usage: benchmarks/run_gpu.sh metrics map scaling
+# every GPU result file to $OUT.  Usage: benchmarks/run_gpu.sh metrics map scaling tendon
 set -o pipefail
 export PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/gpu_out}
@@ -11,6 +11,8 @@ if [ ! -d /tmp/site/mujoco ]; then
     --target /tmp/site .whl/*.whl || exit 1
 fi
 export PYTHONPATH=/tmp/site:$PWD
+# the Menagerie / Aero MJCFs do not travel with ../shared: a copy under .gpu_menagerie (ignored)
+[ -d .gpu_menagerie ] && export FTM_JAX_MENAGERIE=$PWD/.gpu_menagerie
 nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,clocks.max.mem --format=csv || true
 python3 -c "import jax; print(jax.__version__, jax.devices())" || exit 1
 B="python3 -m benchmarks"
@@ -28,6 +30,8 @@ for stage in "$@"; do
     kinematics)
       timeout 200 $B kinematics --device gpu --dtype f32 --sizes 10000 100000 1000000 \
         --chunked-sizes 4194304 --chunk 131072 --repeats 5 --max-seconds 3 ;;
+    tendon)
+      timeout 300 $B tendon --device gpu --candidates 4194304 --chunk 65536 --repeats 3 ;;
     scaling)
       timeout 200 $B scaling --device gpu --repeats 2 \
         --sizes 1000 100000 1000000 10000000 100000000 --chunk 131072 ;;

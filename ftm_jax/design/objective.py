@@ -1,8 +1,13 @@
 """Scores of FtM maps as differentiable functions of a finger's design.
 
-A *design* is what the paper's Sec. VI proposes to optimise with FtM as the guide: the tendon routing
-(moment arms, the entries of C with C's sign pattern kept), the tendon force limits ``f_max`` and,
-optionally, link lengths (``mx.body_pos`` of the finger's link bodies). A *score* is a weighted mean
+A *design* is what the paper's Sec. VI proposes to optimise with FtM as the guide: the tendon routing,
+the tendon force limits ``f_max`` and, optionally, link lengths (``mx.body_pos`` of the finger's link
+bodies). The routing of a finger whose spec types its coupling is its moment arms (the entries of C,
+with C's sign pattern kept); the routing of a finger driven by MJCF tendons (``coupling = "mjcf"``),
+whose C(q) = -ten_J^T comes from the tendons' paths, is the positions of its tendons' sites
+(``mx.site_pos``, in their bodies' frames) and the radii of the spheres and cylinders they wrap
+(``mx.geom_size[:, 0]``); MJX recomputes the tendon Jacobian from them inside the program. A
+torque-driven finger has no routing (its C is the identity). A *score* is a weighted mean
 of FtM over voxels of a map: the whole reachable workspace, or a task region (a box or points).
 
 Differentiability. With the candidate set held fixed (same key, grid and count), a voxel's FtM is
@@ -36,19 +41,23 @@ from typing import Callable, NamedTuple, Sequence
 
 import chex
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 
 from ftm_jax import cache
 from ftm_jax.errors import FtmError
-from ftm_jax.hand.model import Hand
+from ftm_jax.hand import mjcf
+from ftm_jax.hand.model import Hand, finger_reference_coupling
 from ftm_jax.maps import candidates as cand
 from ftm_jax.maps import selection
 from ftm_jax.maps.ftm_map import FtmMap
 from ftm_jax.maps.grid import Grid
 
 #: Design fields, in :class:`Design` order.
-FIELDS = ("moment_arms", "f_max", "lengths")
+FIELDS = ("moment_arms", "f_max", "lengths", "sites", "radii")
+#: The fields that are an MJCF tendon routing.
+ROUTING = ("sites", "radii")
 
 
 class Design(NamedTuple):
@@ -60,10 +69,15 @@ class Design(NamedTuple):
     f_max: (n,) maximal tendon forces (N).
     lengths: (k,) link lengths (m): the norms of ``body_pos`` of the bodies listed by
       :func:`link_bodies` (each body keeps its offset's direction).
+    sites: (S, 3) positions (m, in their bodies' frames) of the sites on the paths of the finger's
+      MJCF tendon inputs (:func:`routing_elements`); (0, 3) for a finger without them.
+    radii: (G,) radii (m) of the spheres and cylinders those tendons wrap; (0,) without them.
   """
   moment_arms: jnp.ndarray
   f_max: jnp.ndarray
   lengths: jnp.ndarray
+  sites: jnp.ndarray | None = None
+  radii: jnp.ndarray | None = None
 
 
 class Objective(NamedTuple):
@@ -113,6 +127,64 @@ def link_bodies(hand: Hand, finger: str) -> tuple[int, ...]:
   return tuple(b for b in chain[::-1] if np.linalg.norm(m.body_pos[b]) > 0)
 
 
+def routing_elements(hand: Hand, finger: str) -> mjcf.Routing:
+  """The sites and wrapping geoms of a finger's MJCF tendon inputs (empty for a finger whose C is
+  typed in its spec or that is torque-driven), :func:`ftm_jax.hand.mjcf.routing`."""
+  chain = hand.finger(finger).chain
+  return mjcf.routing(hand.mj_model, chain.inputs) if chain.inputs else mjcf.Routing((), ())
+
+
+def design_kind(hand: Hand, finger: str) -> str:
+  """``"typed"`` (a coupling typed in the spec: moment arms are the routing), ``"mjcf"`` (C(q) from
+  MJCF tendons: sites and radii are) or ``"torque"`` (torque-driven: no routing)."""
+  spec = hand.finger(finger).spec
+  return {"torque": "torque", "mjcf": "mjcf"}.get(spec.actuation, "typed")
+
+
+def check_params(hand: Hand, finger: str, params) -> None:
+  """Refuse design fields a finger does not have, saying which it has.
+
+  Raises:
+    FtmError: ``moment_arms`` of a torque-driven finger (its C is the identity) or of one driven by
+      MJCF tendons (its C(q) comes from their paths: ``sites``/``radii`` are its routing); ``sites``
+      or ``radii`` of a finger without MJCF tendons, or whose tendons have none.
+  """
+  kind = design_kind(hand, finger)
+  src = hand.source
+  if "moment_arms" in params and kind == "torque":
+    raise FtmError("is torque-driven: its coupling is the identity (joint torques), not moment "
+                   "arms; optimise 'f_max' (its torque limits) or 'lengths'", source=src,
+                   finger=finger, field="params")
+  if "moment_arms" in params and kind == "mjcf":
+    raise FtmError("takes its moment arms C(q) = -ten_J^T from its MJCF tendons; optimise their "
+                   "routing: params 'sites' (site positions) and 'radii' (wrapping radii)",
+                   source=src, finger=finger, field="params")
+  asked = [k for k in ROUTING if k in params]
+  if asked and kind != "mjcf":
+    what, instead = (("typed in its spec", "'moment_arms'") if kind == "typed"
+                     else ("the identity (torque-driven)", "'f_max'"))
+    raise FtmError(f"{asked} are the routing of MJCF tendons, and this finger's coupling is "
+                   f"{what}; optimise {instead} instead", source=src, finger=finger,
+                   field="params")
+  r = routing_elements(hand, finger)
+  for k, have in (("sites", r.sites), ("radii", r.geoms)):
+    if k in params and not have:
+      raise FtmError(f"its MJCF tendon inputs have no {'sites' if k == 'sites' else 'wrapping geoms'}"
+                     f" to move (fixed tendons or joint actuators only)", source=src, finger=finger,
+                     field="params")
+
+
+def default_params(hand: Hand, finger: str) -> tuple[str, ...]:
+  """What :func:`~ftm_jax.design.optimize_design` optimises by default: the routing (moment arms
+  of a typed coupling, the sites of MJCF tendons) or, for a torque-driven finger, ``f_max``."""
+  kind = design_kind(hand, finger)
+  if kind == "typed":
+    return ("moment_arms",)
+  if kind == "mjcf" and routing_elements(hand, finger).sites:
+    return ("sites",)
+  return ("f_max",)
+
+
 def sign_pattern(hand: Hand, finger: str) -> np.ndarray:
   """(m, n) ``sign(C0)`` of the finger's coupling: +1 flexor, -1 extensor, 0 no moment arm."""
   return np.sign(np.asarray(hand.finger(finger).spec.coupling))
@@ -121,9 +193,13 @@ def sign_pattern(hand: Hand, finger: str) -> np.ndarray:
 def initial_design(hand: Hand, finger: str) -> Design:
   """The hand's current design of a finger (float64 numpy arrays)."""
   spec = hand.finger(finger).spec
-  pos = np.asarray(hand.mj_model.body_pos)[list(link_bodies(hand, finger))]
+  mj = hand.mj_model
+  pos = np.asarray(mj.body_pos)[list(link_bodies(hand, finger))]
+  r = routing_elements(hand, finger)
   return Design(np.abs(np.asarray(spec.coupling, np.float64)),
-                np.asarray(spec.f_max, np.float64).copy(), np.linalg.norm(pos, axis=-1))
+                np.asarray(spec.f_max, np.float64).copy(), np.linalg.norm(pos, axis=-1),
+                np.asarray(mj.site_pos, np.float64)[list(r.sites)].reshape(-1, 3),
+                np.asarray(mj.geom_size, np.float64)[list(r.geoms), 0].reshape(-1))
 
 
 def _unit_offsets(hand: Hand, finger: str) -> np.ndarray:
@@ -142,12 +218,14 @@ def apply_design(hand: Hand, finger: str, design: Design, spec, mx):
     mx: the base MJX model.
 
   Returns:
-    ``(spec, mx)`` with ``coupling = sign(C0) * moment_arms``, ``f_max`` and the link bodies'
-    ``body_pos`` replaced (unvalidated: validate concrete designs with :func:`design_spec`).
+    ``(spec, mx)`` with ``coupling = sign(C0) * moment_arms`` (typed couplings only), ``f_max``, the
+    link bodies' ``body_pos``, the routing sites' ``site_pos`` and the wrapping geoms' radii
+    replaced (unvalidated: validate concrete designs with :func:`design_spec`).
   """
+  r = routing_elements(hand, finger)
   return _apply(sign_pattern(hand, finger), link_bodies(hand, finger),
                 _unit_offsets(hand, finger) if link_bodies(hand, finger) else np.zeros((0, 3)),
-                design, spec, mx)
+                r.sites, r.geoms, design_kind(hand, finger) == "typed", design, spec, mx)
 
 
 def design_spec(hand: Hand, finger: str, design: Design):
@@ -161,6 +239,8 @@ def design_spec(hand: Hand, finger: str, design: Design):
   sign = sign_pattern(hand, finger)
   d0 = initial_design(hand, finger)
   design = Design(*(d if d is not None else i for d, i in zip(design, d0)))
+  if design_kind(hand, finger) != "typed":  # C comes from the identity or the MJCF's tendons
+    return base.replace(f_max=np.asarray(design.f_max, np.float64))
   return base.replace(coupling=sign * np.asarray(design.moment_arms, np.float64),
                       f_max=np.asarray(design.f_max, np.float64))
 
@@ -185,17 +265,31 @@ def design_hand(hand: Hand, finger: str, design: Design) -> Hand:
   d0 = initial_design(hand, finger)
   design = Design(*(d if d is not None else i for d, i in zip(design, d0)))
   fingers = dict(hand.fingers)
-  fingers[finger] = dataclasses.replace(f, spec=design_spec(hand, finger, design))
+  spec = design_spec(hand, finger, design)
   mj = hand.mj_model
   ids = list(link_bodies(hand, finger))
   pos = _unit_offsets(hand, finger) * np.asarray(design.lengths, np.float64)[:, None]
-  if not np.allclose(pos, np.asarray(mj.body_pos)[ids], rtol=0, atol=1e-12):
+  r = routing_elements(hand, finger)
+  sites = np.asarray(design.sites, np.float64).reshape(-1, 3)
+  radii = np.asarray(design.radii, np.float64).reshape(-1)
+  changed = (not np.allclose(pos, np.asarray(mj.body_pos)[ids], rtol=0, atol=1e-12)
+             or not np.array_equal(sites, np.asarray(mj.site_pos)[list(r.sites)].reshape(-1, 3))
+             or not np.array_equal(radii, np.asarray(mj.geom_size)[list(r.geoms), 0]))
+  if changed:
     mj = copy.deepcopy(mj)
     mj.body_pos[ids] = pos
+    mj.site_pos[list(r.sites)] = sites
+    mj.geom_size[list(r.geoms), 0] = radii
+  if design_kind(hand, finger) == "mjcf" and changed:  # the reference C of the new routing
+    spec = spec.replace(coupling=finger_reference_coupling(mj, f))
+  fingers[finger] = dataclasses.replace(f, spec=spec)
   note = (f"\n# ftm_jax.design: finger {finger!r} redesigned (maps of this hand record it):\n"
           f"#   coupling (m) = {np.round(fingers[finger].spec.coupling, 6).tolist()}\n"
           f"#   f_max (N) = {np.round(fingers[finger].spec.f_max, 4).tolist()}\n"
           f"#   link lengths (m) = {np.round(np.asarray(design.lengths), 6).tolist()}\n")
+  if r.sites or r.geoms:
+    note += (f"#   routing site positions (m) = {np.round(sites, 6).tolist()}\n"
+             f"#   wrapping radii (m) = {np.round(radii, 6).tolist()}\n")
   return dataclasses.replace(hand, fingers=fingers, mj_model=mj, spec_text=hand.spec_text + note,
                              fingerprint="" if mj is not hand.mj_model else hand.fingerprint)
 
@@ -344,17 +438,22 @@ def score_program(hand: Hand, finger: str, grid: Grid, *, candidates: int, chunk
   bad = [k for k in free if k not in FIELDS]
   if bad or not free:
     raise FtmError(f"free must name some of {FIELDS}, got {free}", field="params")
-  free = ("moment_arms", "f_max") + (("lengths",) if "lengths" in free else ())
+  kind = design_kind(hand, finger)
+  check_params(hand, finger, free)
+  free = (("moment_arms",) if kind == "typed" else ()) + ("f_max",) + tuple(
+      k for k in ("lengths",) + ROUTING if k in free)
   source = cand.SampleCandidates(int(candidates), int(chunk_size))
   frame, chain = hand.frame, hand.finger(finger).chain
   signs = tuple(map(tuple, sign_pattern(hand, finger).tolist()))
   links = link_bodies(hand, finger)
   units = tuple(map(tuple, _unit_offsets(hand, finger).tolist())) if links else ()
+  r = routing_elements(hand, finger)
+  typed = kind == "typed"
   jv, jvg = cache.program(
       ("design.score_program", frame, chain, tuple(grid.shape), source, model, bool(gravity), free,
-       signs, links, units),
+       signs, links, units, r.sites, r.geoms, typed),
       lambda: _compile_score(frame, chain, tuple(grid.shape), source, signs, links, units,
-                             model=model, gravity=gravity, free=free))
+                             r.sites, r.geoms, typed, model=model, gravity=gravity, free=free))
   total = source.evaluated
   grid_args = cand.GridArgs(np.asarray(grid.origin, np.float64), np.asarray(grid.voxel_size))
   spec0, mx0 = hand.finger(finger).spec, hand.mjx_model
@@ -363,11 +462,15 @@ def score_program(hand: Hand, finger: str, grid: Grid, *, candidates: int, chunk
 
   def call(fn):
     def wrapped(design, key, r_ref, objective):
-      design = Design(design.moment_arms if design.moment_arms is not None else d0.moment_arms,
-                      design.f_max if design.f_max is not None else d0.f_max,
-                      design.lengths if "lengths" in free or design.lengths is None else None)
-      if "lengths" in free and design.lengths is None:
-        design = design._replace(lengths=d0.lengths)
+      # the always-applied fields default to the hand's; the others are applied only when free
+      fields = {}
+      for k in FIELDS:
+        given = getattr(design, k)
+        if k in ("moment_arms", "f_max"):
+          fields[k] = given if given is not None else getattr(d0, k)
+        else:
+          fields[k] = (given if given is not None else getattr(d0, k)) if k in free else None
+      design = Design(**fields)
       return fn(_as_design(design, dtype), spec0, mx0, key,
                 cand.GridArgs(*(jnp.asarray(x, dtype) for x in grid_args)),
                 jnp.asarray(r_ref, dtype), _as_objective(objective))
@@ -376,10 +479,10 @@ def score_program(hand: Hand, finger: str, grid: Grid, *, candidates: int, chunk
   return ScoreProgram(call(jv), call(jvg), free, total)
 
 
-def _apply(signs, links, units, design: Design, spec, mx):
+def _apply(signs, links, units, sites, geoms, typed, design: Design, spec, mx):
   """:func:`apply_design` from static data only (so the compiled program closes over no hand)."""
   changes = {}
-  if design.moment_arms is not None:
+  if design.moment_arms is not None and typed:
     changes["coupling"] = jnp.asarray(signs, design.moment_arms.dtype) * design.moment_arms
   if design.f_max is not None:
     changes["f_max"] = design.f_max
@@ -389,19 +492,30 @@ def _apply(signs, links, units, design: Design, spec, mx):
     pos = jnp.asarray(units, mx.body_pos.dtype) * jnp.asarray(design.lengths,
                                                               mx.body_pos.dtype)[:, None]
     mx = mx.replace(body_pos=mx.body_pos.at[np.asarray(links)].set(pos))
+  if design.sites is not None and sites:
+    chex.assert_shape(design.sites, (len(sites), 3))
+    mx = mx.replace(site_pos=mx.site_pos.at[np.asarray(sites)].set(
+        jnp.asarray(design.sites, mx.site_pos.dtype)))
+  if design.radii is not None and geoms:
+    chex.assert_shape(design.radii, (len(geoms),))
+    mx = mx.replace(geom_size=mx.geom_size.at[np.asarray(geoms), 0].set(
+        jnp.asarray(design.radii, mx.geom_size.dtype)))
   return spec, mx
 
 
-def _compile_score(frame, chain, shape, source, signs, links, units, *, model, gravity, free):
+def _compile_score(frame, chain, shape, source, signs, links, units, sites, geoms, typed, *, model,
+                   gravity, free):
   """jit-compiled ``value`` and ``value_and_grad`` of (design, spec0, mx0, key, grid, r_ref,
   objective): the map builder's candidate loop (:func:`ftm_jax.maps.candidates.states_program`,
   each chunk rematerialised in the backward pass when there are several) after the design is
   applied, then the objective."""
+  forward = any(k in free for k in ROUTING)
   states = cand.states_program(frame, (chain,), (shape,), source, model=model, gravity=gravity,
-                               remat=source.n_chunks > 1)
+                               remat=source.n_chunks > 1 and not forward,
+                               finite_tangents=forward)
 
   def value(design, spec0, mx0, key, grid, r_ref, objective):
-    spec, mx = _apply(signs, links, units, design, spec0, mx0)
+    spec, mx = _apply(signs, links, units, sites, geoms, typed, design, spec0, mx0)
     _, k_run = jax.random.split(key)  # as build_map: the first half sizes the grid
     (st,) = states(mx, (spec,), k_run, (grid,), None)
     reach, _, ftm = selection.finish(st, r_ref)
@@ -412,6 +526,20 @@ def _compile_score(frame, chain, shape, source, signs, links, units, *, model, g
 
     def f(parts):
       return value(design._replace(**parts), spec0, mx0, key, grid, r_ref, objective)
+    if forward:
+      # MJX's spatial-tendon wrapping (support.wrap_circle) computes both the sidesite and the
+      # plain arc length and selects one with jnp.where; the untaken one's derivative is not
+      # finite (arccos at 1), which poisons reverse mode (0 * inf). Forward mode selects the
+      # taken tangent; the isolated configurations where that one is not finite either are
+      # handled by finite_tangents. One tangent per routing coordinate: cost grows with them.
+      flat, unravel = jax.flatten_util.ravel_pytree(parts)
+
+      def with_value(x):
+        score, aux = f(unravel(x))
+        return score, (score, aux)
+      jac, out = jax.jacfwd(with_value, has_aux=True)(flat)
+      g = unravel(jac)
+      return out, Design(*(g.get(k) for k in FIELDS))
     out, g = jax.value_and_grad(f, has_aux=True)(parts)
     return out, Design(*(g.get(k) for k in FIELDS))
 

@@ -41,6 +41,9 @@ class Bounds(NamedTuple):
     moment_arms: (lo, hi) moment-arm magnitudes (m), scalars or (m, n) arrays.
     f_max: (lo, hi) maximal tendon forces (N), scalars or (n,) arrays; lo must exceed f_min.
     lengths: (lo, hi) link lengths (m), scalars or (k,) arrays.
+    sites: (lo, hi) routing site positions (m, in their bodies' frames), (S, 3) arrays (or
+      broadcastable).
+    radii: (lo, hi) wrapping radii (m), scalars or (G,) arrays.
     arm_budget: fixed ``sum |C|`` over the routing's nonzero entries (m), ``"initial"`` for the
       initial design's, or None for none.
     force_budget: fixed ``sum f_max`` (N), ``"initial"``, or None.
@@ -48,6 +51,8 @@ class Bounds(NamedTuple):
   moment_arms: tuple | None = None
   f_max: tuple | None = None
   lengths: tuple | None = None
+  sites: tuple | None = None
+  radii: tuple | None = None
   arm_budget: float | str | None = None
   force_budget: float | str | None = None
 
@@ -130,12 +135,23 @@ def capped_simplex(y, lo, hi, total, *, iterations: int = 200) -> np.ndarray:
   return np.clip(y - 0.5 * (a + b), lo, hi)
 
 
+#: Default reach of a routing site from where the MJCF puts it, per coordinate (m).
+SITE_TRAVEL = 0.003
+
+
 def default_bounds(hand: Hand, finger: str, initial: Design) -> Bounds:
   """Defaults: moment arms 2-20 mm, ``f_max`` from ``f_min + 1 N`` to twice its initial value,
-  link lengths within +-20 % of their initial values; no budgets."""
+  link lengths within +-20 % of their initial values, routing sites within
+  :data:`SITE_TRAVEL` (3 mm) of their MJCF positions per coordinate, wrapping radii from half to
+  1.5 times theirs; no budgets. A finger whose C is not typed keeps its moment arms (they are not
+  its design)."""
   f_min = np.asarray(hand.finger(finger).spec.f_min, np.float64)
-  return Bounds(moment_arms=(0.002, 0.02), f_max=(f_min + 1.0, 2.0 * initial.f_max),
-                lengths=(0.8 * initial.lengths, 1.2 * initial.lengths))
+  typed = obj_lib.design_kind(hand, finger) == "typed"
+  arms = (0.002, 0.02) if typed else (initial.moment_arms, initial.moment_arms)
+  return Bounds(moment_arms=arms, f_max=(f_min + 1.0, 2.0 * initial.f_max),
+                lengths=(0.8 * initial.lengths, 1.2 * initial.lengths),
+                sites=(initial.sites - SITE_TRAVEL, initial.sites + SITE_TRAVEL),
+                radii=(0.5 * initial.radii, 1.5 * initial.radii))
 
 
 def resolve_bounds(hand: Hand, finger: str, initial: Design, bounds: Bounds | None) -> dict:
@@ -159,8 +175,13 @@ def resolve_bounds(hand: Hand, finger: str, initial: Design, bounds: Bounds | No
   f_min = np.asarray(hand.finger(finger).spec.f_min, np.float64)
   if (out["f_max"][0] <= f_min).any():
     raise FtmError("f_max's lower bound must exceed f_min", field="bounds")
+  if (out["radii"][0] <= 0).any():
+    raise FtmError("wrapping radii need a positive lower bound", field="bounds")
+  typed = obj_lib.design_kind(hand, finger) == "typed"
+  if not typed:  # not this finger's design: held where they are
+    out["moment_arms"] = (np.asarray(initial.moment_arms, np.float64).copy(),) * 2
   mask = obj_lib.sign_pattern(hand, finger) != 0
-  if (out["moment_arms"][0][mask] <= 0).any():
+  if typed and (out["moment_arms"][0][mask] <= 0).any():
     raise FtmError("moment arms of the routing's nonzero entries need a positive lower bound "
                    "(the sign pattern is kept)", field="bounds")
   for k, field, sel in (("arm_budget", "moment_arms", mask), ("force_budget", "f_max", None)):
@@ -199,7 +220,11 @@ def project(design: Design, bounds: dict) -> Design:
       f, lo, hi, bounds["force_budget"])
   lo, hi = bounds["lengths"]
   lengths = np.clip(np.asarray(design.lengths, np.float64), lo, hi)
-  return Design(arms, f, lengths)
+  lo, hi = bounds["sites"]
+  sites = np.clip(np.asarray(design.sites, np.float64), lo, hi)
+  lo, hi = bounds["radii"]
+  radii = np.clip(np.asarray(design.radii, np.float64), lo, hi)
+  return Design(arms, f, lengths, sites, radii)
 
 
 def within_bounds(design: Design, bounds: dict, *, rtol: float = 1e-9) -> bool:
@@ -221,7 +246,7 @@ def within_bounds(design: Design, bounds: dict, *, rtol: float = 1e-9) -> bool:
 # ---------------------------------------------------------------------------------- optimisation
 
 def optimize_design(hand: Hand, finger: str, *, objective="workspace",
-                    params: Sequence[str] = ("moment_arms",), bounds: Bounds | None = None,
+                    params: Sequence[str] | None = None, bounds: Bounds | None = None,
                     steps: int = 40, learning_rate: float = 0.03, key=None,
                     voxel_size: float = 0.004, candidates: int = 1 << 14,
                     chunk_size: int | None = None, model: str = "projection",
@@ -238,7 +263,11 @@ def optimize_design(hand: Hand, finger: str, *, objective="workspace",
       :class:`~ftm_jax.design.objective.Box` or (P, 3) points (a task region: mean FtM over its
       voxels, unreachable ones counting 0), an :class:`~ftm_jax.design.objective.Objective`, or a
       callable ``f(initial_map)`` returning one of those.
-    params: design fields to optimise: any of ``moment_arms``, ``f_max``, ``lengths``.
+    params: design fields to optimise: any of ``moment_arms`` (a coupling typed in the spec),
+      ``f_max``, ``lengths``, ``sites`` and ``radii`` (the routing of MJCF tendons: their sites'
+      positions and their wrapping geoms' radii). Default: the finger's routing
+      (:func:`~ftm_jax.design.objective.default_params`). A field the finger does not have is an
+      FtmError saying which it has (moment arms of a torque-driven finger, for one).
     bounds: :class:`Bounds` (defaults: :func:`default_bounds`).
     steps: optimiser steps (each one forward and backward pass of the map program).
     learning_rate: optax Adam's initial learning rate, in units of each parameter's initial value,
@@ -264,9 +293,10 @@ def optimize_design(hand: Hand, finger: str, *, objective="workspace",
   References:
     Li et al. 2024, Sec. VI.
   """
-  params = tuple(params)
+  params = obj_lib.default_params(hand, finger) if params is None else tuple(params)
   if not params or any(p not in FIELDS for p in params):
     raise FtmError(f"params must name some of {FIELDS}, got {params}", field="params")
+  obj_lib.check_params(hand, finger, params)
   key = jax.random.key(0) if key is None else key
   chunk_size = int(chunk_size or min(int(candidates), 1 << 14))
   initial = obj_lib.initial_design(hand, finger)
@@ -285,10 +315,16 @@ def optimize_design(hand: Hand, finger: str, *, objective="workspace",
   obj = obj_lib.resolve_objective(objective, grid, map_initial)
   prog = obj_lib.score_program(hand, finger, grid, candidates=candidates, chunk_size=chunk_size,
                                model=model, gravity=gravity, free=params)
+  # relative units: each parameter over its initial value; a site coordinate (often 0) over the
+  # half-width of its box
   scale = {k: np.where(getattr(initial, k) != 0, np.abs(getattr(initial, k)), 1.0) for k in params}
+  if "sites" in params:
+    half = 0.5 * (bnd["sites"][1] - bnd["sites"][0])
+    scale["sites"] = np.where(half > 0, half, 1e-3)
   physical = lambda u: Design(*(u[k] * scale[k] if k in params else getattr(initial, k)
                                 for k in FIELDS))
-  to_program = lambda d: d._replace(lengths=d.lengths if "lengths" in params else None)
+  to_program = lambda d: d._replace(**{k: getattr(d, k) if k in params else None
+                                       for k in ("lengths",) + obj_lib.ROUTING})
   start = project(initial, bnd)
   u = {k: np.asarray(getattr(start, k)) / scale[k] for k in params}
   opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, max(int(steps), 1),

@@ -139,6 +139,33 @@ def input_moments(chain: FingerChain, ten_j, dtype):
   return jnp.stack(cols, axis=1).astype(dtype)
 
 
+def finite_tangents(fn):
+  """``fn`` with its forward-mode tangents set to 0 wherever they are not finite.
+
+  MJX's spatial-tendon wrapping (``mujoco.mjx._src.support.wrap_circle``) has isolated
+  configurations where the derivative of a tendon's length in the routing (sites, wrapping radii) is
+  not finite: a tangent point at a wrap transition. Measured on the Tetheria Aero thumb: 1 of 4,096
+  sampled configurations, a kink of the length as a function of the sites. There the tangent of
+  every output of that configuration is taken as 0 (the derivative of that configuration's
+  contribution is dropped; the others are exact); the primal values are unchanged. Batch ``fn``
+  (e.g. ``jax.vmap``) before wrapping it, so the replacement is per configuration and per entry.
+
+  Args:
+    fn: a function of arrays (pytrees) to arrays (pytrees).
+
+  Returns:
+    The same function with a ``jax.custom_jvp`` rule that computes ``jax.jvp(fn)`` and replaces
+    non-finite tangent entries by 0 (reverse mode transposes the same rule).
+  """
+  wrapped = jax.custom_jvp(fn)
+
+  def rule(primals, tangents):
+    out, tan = jax.jvp(fn, primals, tangents)
+    return out, jax.tree.map(lambda t: jnp.where(jnp.isfinite(t), t, jnp.zeros_like(t)), tan)
+  wrapped.defjvp(rule)
+  return wrapped
+
+
 def chain_kinematics(mx, frame: HandFrame, chains: tuple[FingerChain, ...], qs, *, mass: bool = True,
                      gravity: bool = False):
   """:func:`kinematics_from_qpos` of per-finger joint configurations ``qs`` (one (m_f,) each, every

@@ -288,3 +288,44 @@ def has_springs(m, joint_ids, inputs_, samples=()) -> bool:
   dofs = {int(m.jnt_dofadr[j]) for j in joint_ids}
   return any(float(m.tendon_stiffness[t]) != 0.0 and _tendon_touches(m, t, dofs, samples)
              for t in range(m.ntendon))
+
+
+class Routing(NamedTuple):
+  """The routing elements of a finger's actuated tendons: what moves its moment arms.
+
+  Attributes:
+    sites: ids of the sites its spatial tendons pass through (not side sites), in path order, each
+      once.
+    geoms: ids of the sphere and cylinder geoms its spatial tendons wrap around, each once.
+  """
+  sites: tuple[int, ...]
+  geoms: tuple[int, ...]
+
+
+_WRAP_SITE = int(mujoco.mjtWrap.mjWRAP_SITE)
+_WRAP_GEOMS = (int(mujoco.mjtWrap.mjWRAP_SPHERE), int(mujoco.mjtWrap.mjWRAP_CYLINDER))
+
+
+def routing(m, inputs_) -> Routing:
+  """The sites and wrapping geoms on the paths of a finger's tendon inputs (:class:`Routing`).
+
+  Args:
+    m: the compiled ``mujoco.MjModel``.
+    inputs_: the finger's :class:`~ftm_jax.hand.chain.Input` s (joint inputs and fixed tendons have
+      no routing elements).
+
+  Returns:
+    The :class:`Routing` (empty tuples when there is none).
+  """
+  sites, geoms = [], []
+  for inp in inputs_ or ():
+    if inp.kind != "tendon":
+      continue
+    adr, num = int(m.tendon_adr[inp.index]), int(m.tendon_num[inp.index])
+    for w in range(adr, adr + num):
+      kind, obj = int(m.wrap_type[w]), int(m.wrap_objid[w])
+      if kind == _WRAP_SITE and obj not in sites:
+        sites.append(obj)
+      elif kind in _WRAP_GEOMS and obj not in geoms:
+        geoms.append(obj)
+  return Routing(tuple(sites), tuple(geoms))

@@ -358,6 +358,23 @@ def reference_coupling(m, chain: FingerChain, qpos) -> np.ndarray:
   return s_mat.T @ c
 
 
+def finger_reference_coupling(m, finger) -> np.ndarray:
+  """The coupling an MJCF-driven finger's spec holds: ``S^T C(q)`` at the middle of its ranges (the
+  other joints at ``qpos0``), from MuJoCo's C API on model ``m`` (e.g. a redesigned copy).
+
+  Args:
+    m: the compiled model.
+    finger: a :class:`Finger` whose chain has MJCF inputs.
+
+  Returns:
+    (k, n) moment arms (m).
+  """
+  jids = [int(m.joint(j).id) for j in finger.joint_names]
+  qpos = _reference_configurations(m, jids, finger.spec.q_min, finger.spec.q_max,
+                                   finger.chain.coupling)[0]
+  return reference_coupling(m, finger.chain, qpos)
+
+
 def _mjcf_finger(m, entry, jids, chain, coupling, q_min, q_max, path) -> Finger:
   """A finger whose coupling matrix C(q) comes from the MJCF's tendons and actuators."""
   name = entry.name

@@ -29,6 +29,7 @@ import numpy as np
 
 from ftm_jax.hand.chain import FingerChain, HandFrame, finger_key
 from ftm_jax.hand.ik import dls_step
+from ftm_jax.hand import kinematics
 from ftm_jax.hand.kinematics import chain_kinematics
 from ftm_jax.maps import sampling, selection
 from ftm_jax.maps.grid import voxel_index
@@ -85,7 +86,7 @@ class GridArgs(NamedTuple):
 
 
 def evaluate(mx, frame: HandFrame, chains: tuple[FingerChain, ...], specs, qs, *, model: str,
-             gravity: bool):
+             gravity: bool, finite_tangents: bool = False):
   """Tips and assessments of a batch of whole-hand candidates (one configuration per finger each).
 
   Kinematics are vmapped over the batch; the metrics run in the trailing-batch layout
@@ -99,12 +100,16 @@ def evaluate(mx, frame: HandFrame, chains: tuple[FingerChain, ...], specs, qs, *
     qs: tuple of (B, m_f) configurations.
     model: fingertip force model.
     gravity: include the gravity torque bias.
+    finite_tangents: forward-mode tangents of the kinematics in ``mx`` that are not finite are 0
+      (:func:`ftm_jax.hand.kinematics.finite_tangents`; for gradients in an MJCF tendon routing).
 
   Returns:
     tuple of ``(tips (B, 3), Assessment with leading batch)`` per finger.
   """
-  kins = jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=True,
-                                              gravity=gravity))(*qs)
+  def kin(mx, qs):
+    return jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=True,
+                                                gravity=gravity))(*qs)
+  kins = (kinematics.finite_tangents(kin) if finite_tangents else kin)(mx, qs)
   return tuple((k.tip, composite.assess_batch(spec, k.jac, k.mass, q, bias=k.bias(gravity),
                                               model=model, coupling=k.coupling))
                for spec, q, k in zip(specs, qs, kins))
@@ -158,7 +163,7 @@ def sample_configurations(key, start, count: int, chains, specs, dtype):
 
 def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, source, *,
                    model: str, gravity: bool, progress: Callable | None = None, devices=None,
-                   remat: bool = False):
+                   remat: bool = False, finite_tangents: bool = False):
   """The candidate loop as a function ``run(mx, specs, key, grids, targets) -> tuple[VoxelState]``.
 
   Args:
@@ -171,6 +176,7 @@ def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, so
     progress: optional ``callback(done_chunks, total_chunks)`` called from inside the loop.
     devices: None or several devices to shard the chunks over.
     remat: recompute each chunk in the backward pass (for gradients through the loop).
+    finite_tangents: see :func:`evaluate` (design gradients in an MJCF tendon routing).
 
   Returns:
     ``run(mx, specs, key, grids, targets)``: ``grids`` one :class:`GridArgs` per finger; ``targets``
@@ -207,7 +213,8 @@ def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, so
           qs = jax.lax.fori_loop(0, source.iterations, step, qs)
         else:
           live = item < source.count
-        res = evaluate(mx, frame, chains, specs, qs, model=model, gravity=gravity)
+        res = evaluate(mx, frame, chains, specs, qs, model=model, gravity=gravity,
+                       finite_tangents=finite_tangents)
         new = []
         for f, (st, shape, g, q, (tip, a)) in enumerate(zip(states, shapes, grids, qs, res)):
           flat, inside = voxel_index(tip, g.origin, g.voxel_size, shape)
