@@ -5,7 +5,10 @@
     python3 tasks.py test   # the test suite
 
 Each command first creates ``.venv`` beside this file and installs ftm_jax with its test extras into
-it (once; again when pyproject.toml changes), then runs inside it. Extra arguments are passed on
+it (once; again when pyproject.toml changes), then runs inside it. ``test`` also makes sure the
+viewer's browser tests have Debian's ``chromium`` and ``chromium-driver``: as root on a Debian-like
+system it installs them with apt-get when they are missing (``FTM_JAX_NO_BROWSER=1`` skips that);
+otherwise those tests are skipped and say what to install. Extra arguments are passed on
 (``python3 tasks.py map --voxel-size 0.003``, ``python3 tasks.py test -k geometry``).
 """
 
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import subprocess
 import sys
 import venv
@@ -38,6 +42,24 @@ def _ensure_env() -> None:
   STAMP.write_text(want)
 
 
+def _ensure_browser() -> None:
+  """Debian's chromium + chromium-driver for the page tests, installed as root when missing."""
+  if shutil.which("chromium") and shutil.which("chromedriver"):
+    return
+  if os.environ.get("FTM_JAX_NO_BROWSER") or not shutil.which("apt-get") or \
+      not hasattr(os, "geteuid") or os.geteuid() != 0:
+    print("[tasks] chromium/chromedriver not found: the browser tests will be skipped "
+          "(apt-get install chromium chromium-driver)", flush=True)
+    return
+  print("[tasks] installing Debian's chromium and chromium-driver for the browser tests", flush=True)
+  env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+  ok = subprocess.call(["apt-get", "update", "-qq"], env=env) == 0 and subprocess.call(
+      ["apt-get", "install", "-y", "-qq", "--no-install-recommends", "chromium",
+       "chromium-driver"], env=env, stdout=subprocess.DEVNULL) == 0
+  if not ok:
+    print("[tasks] apt-get failed: the browser tests will be skipped", flush=True)
+
+
 def main(argv: list[str]) -> int:
   if not argv or argv[0] not in ("map", "test"):
     print(__doc__)
@@ -47,6 +69,7 @@ def main(argv: list[str]) -> int:
   if cmd == "map":
     out = [] if any(a.startswith("--out") for a in rest) else ["--out", str(ROOT / "out" / "shadow")]
     return subprocess.call([str(BIN / "ftm-jax"), "map", *out, *rest])
+  _ensure_browser()
   return subprocess.call([str(PY), "-m", "pytest", *rest], cwd=ROOT)
 
 

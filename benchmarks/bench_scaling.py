@@ -1,8 +1,9 @@
 """Scaling benchmark: map-build time and peak memory against the number of candidates.
 
 One case per candidate count (each in a fresh subprocess): ``build_map(hand, "index", voxel_size=2 mm,
-candidates=N, chunk_size=min(N, chunk))`` on the bundled Shadow Hand, timed on a second call (compile
-apart). Throughput is candidates per second of the compiled program; peak memory is the case
+candidates=N, chunk_size=min(N, chunk))`` on the bundled Shadow Hand, timed on a second call (from
+:data:`NO_WARMUP_FROM` candidates on, on the first and only one; ``run_seconds`` excludes the
+compile either way). Throughput is candidates per second of the compiled program; peak memory is the case
 process's host RSS high-water mark (CPU) or the device's ``peak_bytes_in_use`` (GPU). Because the
 computation is chunked, memory should stay flat once N exceeds one chunk, and throughput should
 saturate once a chunk fills the machine. Writes JSON and a PNG plot to ``benchmarks/results/``.
@@ -18,8 +19,12 @@ from benchmarks import common
 NAME = "scaling"
 MODULE = "benchmarks.bench_scaling"
 
-FULL = dict(sizes=[1_000, 10_000, 100_000, 1_000_000, 10_000_000], chunk=1 << 14, repeats=2,
-            fingers=["index"])
+FULL = dict(sizes=[1_000, 10_000, 100_000, 1_000_000, 10_000_000, 100_000_000], chunk=1 << 14,
+            repeats=2, fingers=["index"])
+#: From this many candidates on, the first call is the timed one (no untimed warm-up call), and
+#: only one: its compile (~20 s) is under 1 % of it, and a 1e8-candidate call takes ~20 min on
+#: a 2-core CPU.
+NO_WARMUP_FROM = 50_000_000
 QUICK = dict(sizes=[1_000, 4_000], chunk=1 << 11, repeats=1, fingers=["index"])
 
 
@@ -32,9 +37,10 @@ def run_case(case: dict) -> dict:
   n = case["n"]
   kw = dict(voxel_size=0.002, candidates=n, chunk_size=min(n, case["chunk"]),
             key=jax.random.key(case["seed"]))
-  build_map(hand, case["fingers"], **kw)
+  if n < NO_WARMUP_FROM:  # the compile is < 1 % of a call past this size: time the first call
+    build_map(hand, case["fingers"], **kw)
   runs = []
-  for _ in range(case["repeats"]):
+  for _ in range(case["repeats"] if n < NO_WARMUP_FROM else 1):
     maps = build_map(hand, case["fingers"], **kw)
     runs.append(next(iter(maps.values())).metadata["run_seconds"])
   meta = next(iter(maps.values())).metadata

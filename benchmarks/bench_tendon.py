@@ -1,17 +1,21 @@
-"""Maps of MJCF tendon hands: C(q) from the tendons' paths against a constant typed C, same model.
+"""Maps of MJCF tendon hands: C(q) from the tendons' paths against the same hand with C frozen.
 
-Cases (each in a fresh subprocess, which also gives its peak memory):
+Cases (each in a fresh subprocess, which also gives its peak memory), whole hand at 2 mm (one
+candidate is one configuration of every finger: the MJX pass, tendons included, is shared by them):
 
-* ``ftm_jax/map C(q) menagerie``: ``build_map`` of the Menagerie Shadow Hand driven by its own MJCF
-  tendons and actuators (``assets/examples/menagerie_shadow_mjcf.toml``, ``coupling = "mjcf"``):
-  every candidate also runs MJX's tendon step (lengths and ``ten_J``), and C(q) = -ten_J^T enters
-  the metrics per candidate, in the finger's independent coordinates.
-* ``constant C menagerie`` (the baseline): the same MJCF and fingers with the paper's typed constant
-  C (``assets/examples/menagerie_shadow_hand.toml``): no tendon step. Same candidate count, chunk,
-  voxel size and seed, measured in the same run.
-* ``ftm_jax/map C(q) aero``: the Tetheria Aero Hand (``assets/examples/tetheria_aero_hand.toml``):
-  spatial tendons with cylinder wrapping and side sites, tendon springs (passive bias), equality-coupled
-  joints; another hand, so reported beside the others, not as a ratio.
+* ``ftm_jax/map C(q) <hand>``: ``build_map`` of a hand driven by its own MJCF tendons and actuators
+  (``coupling = "mjcf"``): every candidate also runs MJX's tendon step (lengths, ``ten_J``) and,
+  with springs, the passive forces; C(q) = -ten_J^T and the spring bias enter the metrics per
+  candidate, in the finger's independent coordinates.
+* ``frozen C <hand>`` (the baseline of the row above): the same hand, spec, inputs and limits with
+  C frozen at each finger's reference configuration (the spec's ``coupling``) and no springs, i.e.
+  the paper's constant-C idealisation: no tendon step. Same candidates, chunk, voxel size and seed,
+  measured in the same run.
+
+Hands: the Menagerie Shadow Hand driven by its MJCF (``assets/examples/menagerie_shadow_mjcf.toml``;
+its J1/J2 tendons are fixed tendons, so C(q) is constant and both maps must be equal: checked) and the
+Tetheria Aero Hand (``assets/examples/tetheria_aero_hand.toml``: spatial tendons wrapping cylinders
+with side sites, tendon springs, equality-coupled joints).
 
 Throughput is finger-candidates per second of the compiled map program (``run_seconds``), median over
 the repeats after a first (compiling) call.
@@ -28,14 +32,11 @@ from benchmarks import common
 NAME = "tendon"
 MODULE = "benchmarks.bench_tendon"
 
-SPECS = {"menagerie_mjcf": "assets/examples/menagerie_shadow_mjcf.toml",
-         "menagerie_typed": "assets/examples/menagerie_shadow_hand.toml",
+SPECS = {"menagerie": "assets/examples/menagerie_shadow_mjcf.toml",
          "aero": "assets/examples/tetheria_aero_hand.toml"}
-LABELS = {"menagerie_mjcf": "ftm_jax/map C(q) menagerie", "menagerie_typed": "constant C menagerie",
-          "aero": "ftm_jax/map C(q) aero"}
 
 FULL = dict(voxel_size=0.002, candidates=1 << 18, chunk=1 << 14, repeats=3,
-            fingers=["index", "thumb"])
+            fingers=["index", "middle", "ring", "little", "thumb"])
 QUICK = dict(voxel_size=0.004, candidates=1 << 12, chunk=1 << 12, repeats=1, fingers=["index"])
 
 
@@ -45,6 +46,8 @@ def _map_case(case: dict) -> dict:
   from ftm_jax.maps import build_map
 
   hand = load_hand(str(common.ROOT / SPECS[case["spec"]]))
+  if case["frozen"]:
+    hand = frozen(hand)
   fingers = [f for f in case["fingers"] if f in hand.fingers]
   kw = dict(voxel_size=case["voxel_size"], candidates=case["candidates"],
             chunk_size=case["chunk"], key=jax.random.key(case["seed"]))
@@ -62,7 +65,8 @@ def _map_case(case: dict) -> dict:
   evaluated = int(meta["evaluated"]) * len(maps)
   med = float(np.median(runs))
   per_finger = {n: {"reachable_voxels": int(m.num_reachable), "ftm_max": float(np.max(m.ftm)),
-                    "fi_max": float(np.max(m.fi)), "actuation": hand.finger(n).spec.actuation}
+                    "fi_max": float(np.max(m.fi)), "ftm_sum": float(np.sum(m.ftm, dtype=np.float64)),
+                    "actuation": hand.finger(n).spec.actuation}
                 for n, m in maps.items()}
   return {"fingers": fingers, "items": evaluated, "repeats": len(runs),
           "time_s": {"min": min(runs), "median": med, "max": max(runs), "all": runs},
@@ -72,6 +76,19 @@ def _map_case(case: dict) -> dict:
           "throughput_best_items_per_s": evaluated / min(runs),
           "time_per_item_s": med / evaluated, "per_finger": per_finger,
           "dtype": meta["dtype"], "_memory": memory}
+
+
+def frozen(hand):
+  """``hand`` with every finger's C frozen at its reference configuration and no springs."""
+  import dataclasses
+  fingers = {n: dataclasses.replace(f, chain=dataclasses.replace(f.chain, inputs=None,
+                                                                   passive=False))
+             for n, f in hand.fingers.items()}
+  return dataclasses.replace(hand, fingers=fingers)
+
+
+def label(case: dict) -> str:
+  return ("frozen C " if case["frozen"] else "ftm_jax/map C(q) ") + case["spec"]
 
 
 def run_case(case: dict) -> dict:
@@ -86,7 +103,7 @@ def add_arguments(p) -> None:
 
 def _entry(r: dict) -> dict:
   c = r["case"]
-  e = {"name": LABELS[c["spec"]], "label": c.get("label"), "n": c["candidates"],
+  e = {"name": label(c), "label": c.get("label"), "n": c["candidates"],
        "spec": SPECS[c["spec"]], "fingers": c["fingers"], "voxel_size": c["voxel_size"],
        "chunk": c["chunk"]}
   if "error" in r:
@@ -107,32 +124,38 @@ def main(args) -> list:
   print(f"[tendon] plan: {p}", flush=True)
   base = dict(kind="map", voxel_size=p["voxel_size"], candidates=p["candidates"], chunk=p["chunk"],
               repeats=p["repeats"], seed=p["seed"], fingers=p["fingers"])
-  cases = [dict(base, spec=s, label=LABELS[s]) for s in ("menagerie_typed", "menagerie_mjcf",
-                                                          "aero")]
+  cases = [dict(base, spec=h, frozen=fz, label=label(dict(spec=h, frozen=fz)))
+           for h in SPECS for fz in (True, False)]
   results = common.run_cases(MODULE, cases, x64=False, isolate=not args.quick, timeout_s=3000)
   device = common.device_tag(args, results)
   entries = [_entry(r) for r in results]
-  baseline = [e for e in entries if e["name"] == LABELS["menagerie_typed"]]
-  timed = [e for e in entries if e["name"] == LABELS["menagerie_mjcf"]]
-  headline = {}
-  if baseline and timed and baseline[0].get("throughput_items_per_s") and \
-      timed[0].get("throughput_items_per_s"):
-    headline = {"menagerie_cq_finger_candidates_per_s": timed[0]["throughput_items_per_s"],
-                "menagerie_constant_c_finger_candidates_per_s":
-                    baseline[0]["throughput_items_per_s"],
-                "slowdown_cq_over_constant_c": baseline[0]["throughput_items_per_s"]
-                / timed[0]["throughput_items_per_s"]}
+  by = {e["name"]: e for e in entries}
+  timed, baselines, comparisons, headline = [], [], [], {}
+  for h in SPECS:
+    e, b = by[label(dict(spec=h, frozen=False))], by[label(dict(spec=h, frozen=True))]
+    timed.append(e)
+    baselines.append(b)
+    if e.get("throughput_items_per_s") and b.get("throughput_items_per_s"):
+      comparisons.append(common.compare(e, b))
+      headline[f"{h}_cq_finger_candidates_per_s"] = e["throughput_items_per_s"]
+      headline[f"{h}_frozen_c_finger_candidates_per_s"] = b["throughput_items_per_s"]
+      headline[f"{h}_slowdown"] = b["throughput_items_per_s"] / e["throughput_items_per_s"]
+      if h == "menagerie":  # fixed tendons: C(q) is constant, so the two maps must be equal
+        headline["menagerie_maps_equal"] = all(
+            e["per_finger"][n]["reachable_voxels"] == b["per_finger"][n]["reachable_voxels"]
+            and abs(e["per_finger"][n]["ftm_sum"] - b["per_finger"][n]["ftm_sum"])
+            <= 1e-5 * max(abs(b["per_finger"][n]["ftm_sum"]), 1.0) for n in e["per_finger"])
   payload = common.header(NAME, args, results, started, load0)
   payload.update({
       "sizes": p,
       "workload": {"items": "one finger candidate: sampled configuration, MJX kinematics (+ tendon "
                             "step and C(q) for coupling='mjcf'), FI/DMI/JLI, voxel selection",
-                   "note": "both Menagerie cases load the same MJCF; only the spec's coupling "
-                           "differs (typed constant C vs the MJCF's tendons)"},
+                   "note": "each hand's frozen-C case is the same hand with C fixed at the "
+                           "reference configuration and no springs (no tendon step)"},
       "baselines_dtype": "f32",
-      "cases": [e for e in entries if e["name"] != LABELS["menagerie_typed"]] + baseline,
-      "comparisons": common.comparisons(timed, baseline),
-      "comparison_note": "ratio = C(q) map throughput over the constant-C map's, same MJCF, "
+      "cases": timed + baselines,
+      "comparisons": comparisons,
+      "comparison_note": "ratio = C(q) map throughput over the frozen-C map's of the same hand, "
                          "fingers, candidates and seed, measured in this run (ratio < 1: slower)",
       "headline": headline,
   })

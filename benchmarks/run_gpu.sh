@@ -24,14 +24,14 @@ for stage in "$@"; do
         --batch-sizes 1000000 10000000 --batch-chunked-sizes 100000000 --chunk 1000000 \
         --max-generated 4194304 --repeats 5 --max-seconds 3 ;;
     map)
-      timeout 400 $B map --device gpu --stages --repeats 3 --candidates 4194304 3407872 \
+      timeout 330 $B map --device gpu --stages --repeats 3 --candidates 4194304 3407872 \
         --index-candidates 4194304 --ik-seeds 4 --ik-fingers index \
         --chunk 65536 32768 ;;
     kinematics)
       timeout 200 $B kinematics --device gpu --dtype f32 --sizes 10000 100000 1000000 \
         --chunked-sizes 4194304 --chunk 131072 --repeats 5 --max-seconds 3 ;;
     tendon)
-      timeout 300 $B tendon --device gpu --candidates 4194304 --chunk 65536 --repeats 3 ;;
+      timeout 240 $B tendon --device gpu --candidates 4194304 --chunk 65536 --repeats 3 ;;
     scaling)
       timeout 200 $B scaling --device gpu --repeats 2 \
         --sizes 1000 100000 1000000 10000000 100000000 --chunk 131072 ;;

@@ -9,8 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ftm_jax.cli import common
-from ftm_jax.cli.view import (INSTALL_HINT, check_page_output, hand_to_draw, in_hand_order,
-                              load_sources)
+from ftm_jax.cli.view import hand_to_draw, in_hand_order, load_sources, page_arguments
 from ftm_jax.errors import FtmError
 
 
@@ -45,19 +44,11 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
   """Write the comparison report and print its headline per finger."""
-  try:
-    from ftm_jax.io import compare as compare_mod
-    from ftm_jax.io import view as view_mod
-  except ImportError as e:
-    raise FtmError(f"{INSTALL_HINT} ({e})") from None
-  out = Path(args.out)
-  check_page_output(out, args.force)
-  lod = view_mod.parse_lod(args.lod, field="--lod")
+  _, out, lod = page_arguments(args)
+  from ftm_jax.io import compare as compare_mod  # plotly is there: page_arguments checked it
   labels = [s.strip() for s in args.labels.split(",")]
   if len(labels) != 2 or not all(labels):
     raise FtmError(f"give two names separated by a comma, got {args.labels!r}", field="--labels")
-  if args.hand and args.no_hand:
-    raise FtmError("give --hand SPEC or --no-hand, not both", field="--no-hand")
   maps_a, maps_b = load_sources([args.a]), load_sources([args.b])
   hand = hand_to_draw(args, maps_a, Path(args.a))
   maps_a, maps_b = in_hand_order(maps_a, hand), in_hand_order(maps_b, hand)

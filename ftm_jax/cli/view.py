@@ -98,8 +98,16 @@ def in_hand_order(maps: dict, hand) -> dict:
   return {n: maps[n] for n in order}
 
 
-def run(args) -> int:
-  """Write the viewer page of the given maps."""
+def page_arguments(args):
+  """The checks a page-writing command (view, compare) makes before loading anything.
+
+  Returns:
+    ``(view module, out Path, lod)``.
+
+  Raises:
+    FtmError: plotly missing, an output that exists (without ``--force``) or cannot be written, a
+      bad ``--lod``, or both ``--hand`` and ``--no-hand``.
+  """
   try:
     from ftm_jax.io import view as view_mod
   except ImportError as e:
@@ -109,6 +117,12 @@ def run(args) -> int:
   lod = view_mod.parse_lod(args.lod, field="--lod")
   if args.hand and args.no_hand:
     raise FtmError("give --hand SPEC or --no-hand, not both", field="--no-hand")
+  return view_mod, out, lod
+
+
+def run(args) -> int:
+  """Write the viewer page of the given maps."""
+  view_mod, out, lod = page_arguments(args)
   maps = load_sources(args.maps)
   hand = hand_to_draw(args, maps, Path(args.maps[0]))
   maps = in_hand_order(maps, hand)

@@ -86,9 +86,14 @@ def actuation_report(f) -> ActuationReport:
     notes.append(f"{rank} independent input direction(s) for {k} coordinates: the force set is "
                  f"{min(rank, 3)}-dimensional at most; peak forces along directions the finger "
                  "cannot push are 0 (hit False)")
-  if rank < 3:
+  if k < 3:
+    notes.append(f"only {k} independent coordinates move the fingertip: J J^T is singular at "
+                 "every configuration, so under the projection model (eq. 14) every peak force, "
+                 "FI, R(P_acc), DMI and FtM are 0 everywhere (JLI and the reach are still mapped)")
+  elif rank < 3:
     notes.append("fewer than 3 independent inputs move the fingertip: the acceleration set is "
-                 "flat, so R(P_acc), DMI and FtM are 0 everywhere (FI is still computed)")
+                 "flat, so R(P_acc), DMI and FtM are 0 everywhere (FI is still computed: the "
+                 "peak forces along directions in the force set's span)")
   if rank >= k and not spans:
     notes.append("the inputs cannot produce every joint torque direction (pulling tendons need "
                  "n >= k + 1): the torque set does not surround zero torque, so peak forces "

@@ -35,6 +35,22 @@ Format (``schema = 1``)::
     actuation = "tendon"                        # or "torque": then no coupling, and
     # torque_min = [...], torque_max = [...]    # N m per joint, or torque_from = "actuators"
 
+    [fingers.thumb]                             # a finger driven by the MJCF's own routing
+    joints = ["th_abd", "th_flex", "th_mcp", "th_ip"]
+    tip = { site = "th_tip" }
+    coupling = "mjcf"                           # C(q) from every MJCF actuator on the finger's
+                                                # joints: -gear ten_J^T per tendon actuator,
+                                                # gear e_j per joint actuator (re-evaluated at
+                                                # every configuration); or name the inputs:
+    # tendons = ["th1_tendon"]                  #   MJCF tendons pulled directly (no actuator)
+    # actuators = ["th_abd_motor"]              #   MJCF actuators (tendon or joint)
+    f_min = [-0.5, 0.0, 0.0]                    # one per input, in the order found (inspect
+    f_max = [0.5, 40.0, 40.0]                   # lists it); default the actuators' forcerange
+    passive = true                              # springs' torque as a bias (default: if any)
+    equalities = true                           # joints coupled by MJCF equalities follow the
+                                                # others: the finger has k independent
+                                                # coordinates (default true)
+
 Every numeric value must be a TOML number (``0.5``, not ``"0.5"``; ``true`` is not 1), finite, and
 every table holds only the keys above; anything else is an :class:`~ftm_jax.errors.FtmError` naming
 the file, the finger and the field as written (``torque_max`` for a torque-driven finger, never the

@@ -27,3 +27,33 @@ def tip_bounds(hand, finger, samples=4096, seed=0):
     x = d.xpos[f.tip_body] + d.xmat[f.tip_body].reshape(3, 3) @ f.tip_offset
     tips[k] = rot.T @ (x - org)
   return tips.min(0), tips.max(0)
+
+
+def central_difference_errors(rebuild, score, design, field, e, analytic, steps, base):
+  """Relative errors ``|fd - analytic| / |analytic|`` of central differences of rebuilt maps along
+  ``e`` in design field ``field``, per step ``h``; steps at which some voxel's best candidate
+  switches (``q`` differs from ``base.q``: the score is not smooth across them) are skipped.
+
+  Args:
+    rebuild: ``design -> FtmMap`` with the candidate set held fixed.
+    score: ``FtmMap -> float``.
+    design: the design (a NamedTuple) at which the gradient was taken.
+    field: the perturbed field.
+    e: the direction (shape of the field).
+    analytic: the gradient's directional derivative along ``e``.
+    steps: the steps h.
+    base: ``rebuild(design)``.
+
+  Returns:
+    dict h -> relative error (empty when every step switched a voxel).
+  """
+  x = np.asarray(getattr(design, field))
+  errors = {}
+  for h in steps:
+    plus = rebuild(design._replace(**{field: x + h * e}))
+    minus = rebuild(design._replace(**{field: x - h * e}))
+    if not (np.array_equal(plus.q, base.q) and np.array_equal(minus.q, base.q)):
+      continue  # a voxel's best candidate switched within the step
+    fd = (score(plus) - score(minus)) / (2 * h)
+    errors[h] = abs(fd - analytic) / abs(analytic)
+  return errors

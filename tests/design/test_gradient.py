@@ -11,7 +11,7 @@ perturbed by up to 20 %), at a step where no voxel's best candidate changes.
 import numpy as np
 import pytest
 
-from design_setup import FINGER, UNDER_PALM
+from design_setup import FINGER, UNDER_PALM, central_difference_errors
 from ftm_jax.design import objective as O
 from ftm_jax.maps import build_map
 
@@ -60,14 +60,9 @@ def test_gradient_matches_central_differences(problem, index_map):
     x = np.asarray(getattr(design, field))
     e = x * rng.uniform(0.5, 1.5, x.shape) * rng.choice([-1.0, 1.0], x.shape, p=[0.3, 0.7])
     analytic = float(np.sum(np.asarray(getattr(grad, field), np.float64) * e))
-    errors = {}
-    for h in STEPS:
-      plus = _rebuilt(problem, design._replace(**{field: x + h * e}), r_ref)
-      minus = _rebuilt(problem, design._replace(**{field: x - h * e}), r_ref)
-      if not (np.array_equal(plus.q, base.q) and np.array_equal(minus.q, base.q)):
-        continue  # a voxel's best candidate switched within the step
-      fd = (O.score_map(plus, obj) - O.score_map(minus, obj)) / (2 * h)
-      errors[h] = abs(fd - analytic) / abs(analytic)
+    errors = central_difference_errors(lambda d: _rebuilt(problem, d, r_ref),
+                                       lambda m: O.score_map(m, obj), design, field, e, analytic,
+                                       STEPS, base)
     assert errors, f"{field}: every step switched some voxel's best candidate"
     report[field] = (analytic, errors)
     assert min(errors.values()) < RTOL, f"{field}: gradient vs central differences {errors}"

@@ -13,6 +13,7 @@ import jax
 import numpy as np
 import pytest
 
+from design_setup import central_difference_errors
 from ftm_jax.design import objective as O
 from ftm_jax.design import optimize_design
 from ftm_jax.errors import FtmError
@@ -77,14 +78,9 @@ def test_routing_gradient_matches_central_differences(aero, result):
     e = rng.normal(size=x.shape) * (1.0 if field == "sites" else x / np.mean(x))
     analytic = float(np.sum(np.asarray(getattr(grad, field), np.float64) * e))
     assert analytic != 0.0
-    errors = {}
-    for h in STEPS[field]:
-      plus = _rebuilt(aero, result, d0._replace(**{field: x + h * e}), key)
-      minus = _rebuilt(aero, result, d0._replace(**{field: x - h * e}), key)
-      if not (np.array_equal(plus.q, base.q) and np.array_equal(minus.q, base.q)):
-        continue  # a voxel's best candidate switched within the step
-      fd = (O.score_map(plus, obj) - O.score_map(minus, obj)) / (2 * h)
-      errors[h] = abs(fd - analytic) / abs(analytic)
+    errors = central_difference_errors(lambda d: _rebuilt(aero, result, d, key),
+                                       lambda m: O.score_map(m, obj), d0, field, e, analytic,
+                                       STEPS[field], base)
     assert errors, f"{field}: every step switched some voxel's best candidate"
     report[field] = (analytic, errors)
     assert min(errors.values()) < RTOL, f"{field}: gradient vs central differences {errors}"

@@ -21,8 +21,8 @@ import pytest
 CHROMIUM = os.environ.get("FTM_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = (os.environ.get("FTM_CHROMEDRIVER") or shutil.which("chromedriver")
                 or "/usr/bin/chromedriver")
-INSTALL = ("apt-get install -y chromium chromium-driver (Debian; .ci/run does this as root) and "
-           "pip install selenium (in the test extra: pip install -e '.[test]')")
+INSTALL = ("apt-get install -y chromium chromium-driver (Debian; `python3 tasks.py test` does "
+           "this as root) and pip install selenium (in the test extra: pip install -e '.[test]')")
 FLAGS = ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--use-angle=swiftshader",
          "--enable-unsafe-swiftshader", "--window-size=1024,720", "--hide-scrollbars",
          "--force-device-scale-factor=1")
