@@ -4,11 +4,17 @@
 fixtures below build the bundled hand and one small whole-hand map once, so every test module that
 needs a map shares one compiled program (a map program takes ~15-30 s to compile on a 2-core CPU).
 ``toy_maps`` makes small maps directly, without a build, for tests of what draws or reads maps.
+The CLI's persistent compilation cache is off for the suite (``FTM_JAX_COMPILE_CACHE=off``, unless
+set): tests must not write into the user's cache; tests/test_compile_cache.py checks it apart.
 """
 
-import jax
-import numpy as np
-import pytest
+import os
+
+os.environ.setdefault("FTM_JAX_COMPILE_CACHE", "off")
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 #: Settings of the shared small map: every test that needs "a map" uses exactly these.
 SMALL_MAP = dict(voxel_size=0.004, candidates=1 << 15, chunk_size=1 << 13)

@@ -15,7 +15,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "ftm_jax"
 #: Layer of each subpackage (lower is more basic). A module may import its own subpackage and lower
 #: layers only; the two layer-5 packages (grasp, design) may not import each other.
 LAYERS = {
-    "ftm_jax.errors": 0, "ftm_jax.cache": 0, "ftm_jax.files": 0,
+    "ftm_jax.errors": 0, "ftm_jax.cache": 0, "ftm_jax.files": 0, "ftm_jax.compile_cache": 0,
     "ftm_jax.geometry": 1,
     "ftm_jax.metrics": 2,
     "ftm_jax.hand": 3,

@@ -19,7 +19,10 @@ written all together or not at all (:class:`ftm_jax.files.Outputs`); nothing exi
 unless ``--force`` is given; Ctrl-C leaves the output directory as it was and prints one
 ``interrupted:`` line, status 130. Each command imports what it computes with (JAX, MuJoCo, plotly)
 only when it runs, so ``--help`` answers at once; ``view`` and ``compare`` say what to install when
-plotly is missing. ``python -m ftm_jax.cli`` is the same command.
+plotly is missing. ``python -m ftm_jax.cli`` is the same command. Every command runs with JAX's
+persistent compilation cache on (:mod:`ftm_jax.compile_cache`: ``~/.cache/ftm_jax/xla``, or
+``$FTM_JAX_COMPILE_CACHE``; ``FTM_JAX_COMPILE_CACHE=off`` turns it off), so a second call with the
+same settings loads its programs instead of compiling them.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from __future__ import annotations
 import sys
 import warnings
 
+from ftm_jax import compile_cache
 from ftm_jax.cli import compare, grasp, pose
 from ftm_jax.cli import init as init_command
 from ftm_jax.cli import inspect as inspect_command
@@ -97,6 +101,7 @@ def main(argv=None) -> int:
   try:
     with warnings.catch_warnings():
       warnings.showwarning = _warning_line
+      compile_cache.enable()
       return args.func(args)
   except FtmError as e:
     print(f"error: {error_line(e)}", file=sys.stderr)
