@@ -28,7 +28,7 @@ from hypothesis import strategies as st
 
 from ftm_jax.errors import FtmError
 from ftm_jax.hand import model
-from ftm_jax.hand.spec_file import FINGER_KEYS, HandSpecFile, parse_spec
+from ftm_jax.hand.spec_file import FINGER_KEYS, HandSpecFile, parse_spec, resolve_mjcf
 from hand_testlib import BUNDLED_SPEC, MENAGERIE_XML, REPO
 
 EXAMPLES = sorted((REPO / "assets" / "examples").glob("*.toml"))
@@ -38,7 +38,10 @@ FUZZ = settings(max_examples=80, deadline=None, derandomize=True,
 
 def _base(path: Path) -> dict | None:
   raw = tomllib.loads(path.read_text(encoding="utf-8"))
-  mjcf = (path.parent / raw["mjcf"]).resolve()
+  try:  # relative to the spec, or a 'menagerie:' path (the source tree's fixture links)
+    mjcf = resolve_mjcf(raw["mjcf"], path).resolve()
+  except FtmError:
+    return None
   if not mjcf.is_file():
     return None
   raw["mjcf"] = str(mjcf)
@@ -172,8 +175,10 @@ def expected_field(path) -> str:
 def expected_finger(doc, path):
   if path[0] == "fingers":
     return path[1]
-  if path[0] == "defaults":  # merged into every finger: the first one is checked first
-    return next(iter(doc["fingers"]))
+  if path[0] == "defaults":  # merged into every finger that does not set the key itself: the
+    key = path[1]            # first of those is checked first
+    return next((f for f, body in doc["fingers"].items() if key not in body),
+                next(iter(doc["fingers"])))
   return None
 
 
