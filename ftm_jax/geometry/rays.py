@@ -1,17 +1,20 @@
 """Ray shooting in linear images of a boxed H-polytope, by small batched LPs.
 
-The set is ``P = {G x + o : x in F}`` with ``F = {x : A x <= b, lower <= x <= upper}`` (a
-:class:`BoxedPolytope`). Without the rows ``A x <= b`` P is a zonotope and
-:mod:`ftm_jax.geometry.zonotope` has it in closed form; with them P has no closed-form facets, and
+The set is ``P = {G x + o : x in F}`` in R^p with
+``F = {x : A x <= b, A_eq x = b_eq, lower <= x <= upper}`` (a :class:`BoxedPolytope`; the equality
+rows are optional). Without the rows P is a zonotope and :mod:`ftm_jax.geometry.zonotope` has it in
+closed form; with them P has no closed-form facets, and
 
 * the ray length along v, ``max{z >= 0 : z v in P}``, is the LP
-  ``max z  s.t.  z v = G x + o,  A x + s = b,  lower <= x <= upper,  0 <= s,  0 <= z <= z_cap``
-  over ``(z, x, s)`` (:func:`ray_program`), solved by :func:`ftm_jax.geometry.lp.solve`;
+  ``max z  s.t.  z v = G x + o,  A x + s = b,  A_eq x = b_eq,  lower <= x <= upper,  0 <= s,
+  0 <= z <= z_cap`` over ``(z, x, s)`` (:func:`ray_program`), solved by
+  :func:`ftm_jax.geometry.lp.solve`;
 * the radius of the largest origin-centred ball in P is found by ray shooting
-  (:func:`image_radius`): ``rho(u) >= R`` for every unit u, and with theta the covering angle of the
-  direction set U, ``R <= min_U rho <= R / cos(theta)``. Each ray's optimal dual is a supporting
-  normal of P at the exit point; ``refine`` more rounds restart every ray along that normal (a local
-  search; exact when one search reaches the nearest facet, whose foot point lies in it).
+  (:func:`image_radius`, any dimension p): ``rho(u) >= R`` for every unit u, and with theta the
+  covering angle of the direction set U in S^(p-1), ``R <= min_U rho <= R / cos(theta)``. Each ray's
+  optimal dual is a supporting normal of P at the exit point; ``refine`` more rounds restart every
+  ray along that normal (a local search; exact when one search reaches the nearest facet, whose foot
+  point lies in it).
 
 Docs: ``docs/methods.md`` ("LP path") states the bound's proof and what was measured.
 
@@ -40,18 +43,27 @@ RADIUS_REFINE = 2
 
 
 class BoxedPolytope(NamedTuple):
-  """``F = {x : A x <= b, lower <= x <= upper}`` (n variables, k rows; k may be 0: the box).
+  """``F = {x : A x <= b, A_eq x = b_eq, lower <= x <= upper}`` (n variables, k inequality rows,
+  e equality rows; k and e may be 0: the box).
 
   Attributes:
     a: (k, n) constraint matrix A.
     b: (k,) right-hand side.
     lower: (n,) lower bounds.
     upper: (n,) upper bounds.
+    a_eq: optional (e, n) equality matrix (None: no equality rows).
+    b_eq: optional (e,) its right-hand side.
   """
   a: jnp.ndarray
   b: jnp.ndarray
   lower: jnp.ndarray
   upper: jnp.ndarray
+  a_eq: jnp.ndarray | None = None
+  b_eq: jnp.ndarray | None = None
+
+  @property
+  def num_eq(self) -> int:
+    return 0 if self.a_eq is None else int(self.a_eq.shape[0])
 
 
 class RaySolution(NamedTuple):
@@ -90,7 +102,15 @@ class ImageRadius(NamedTuple):
 
 
 def cast(box: BoxedPolytope, dtype) -> BoxedPolytope:
-  return BoxedPolytope(*(jnp.asarray(v, dtype) for v in box))
+  return BoxedPolytope(*(None if v is None else jnp.asarray(v, dtype) for v in box))
+
+
+def _eq_rows(box: BoxedPolytope, dtype):
+  """``(A_eq (e, n), b_eq (e,))``, empty when the polytope has no equality rows."""
+  n = box.lower.shape[0]
+  if box.a_eq is None:
+    return jnp.zeros((0, n), dtype), jnp.zeros((0,), dtype)
+  return jnp.asarray(box.a_eq, dtype), jnp.asarray(box.b_eq, dtype)
 
 
 def magnitude(box: BoxedPolytope):
@@ -116,7 +136,8 @@ def slack_cap(box: BoxedPolytope):
 
 
 def slack_program(box: BoxedPolytope, cost) -> lpm.LinearProgram:
-  """``min cost . (x, s)  s.t.  A x + s = b,  lower <= x <= upper,  0 <= s <= slack_cap``.
+  """``min cost . (x, s)  s.t.  A x + s = b,  A_eq x = b_eq,  lower <= x <= upper,
+  0 <= s <= slack_cap``.
 
   Args:
     box: the polytope (unbatched).
@@ -127,10 +148,13 @@ def slack_program(box: BoxedPolytope, cost) -> lpm.LinearProgram:
   nb = jnp.ndim(cost) - 1
   bc = lambda v, core: jnp.broadcast_to(linalg.pad_batch(v, core, nb),
                                         v.shape[:core] + jnp.shape(cost)[1:])
-  a = jnp.concatenate([box.a, jnp.eye(k, dtype=dtype)], axis=1)
+  a_eq, b_eq = _eq_rows(box, dtype)
+  a = jnp.concatenate([jnp.concatenate([box.a, jnp.eye(k, dtype=dtype)], axis=1),
+                       jnp.concatenate([a_eq, jnp.zeros((a_eq.shape[0], k), dtype)], axis=1)])
+  b = jnp.concatenate([box.b, b_eq])
   lower = jnp.concatenate([box.lower, jnp.zeros((k,), dtype)])
   upper = jnp.concatenate([box.upper, slack_cap(box)])
-  return lpm.LinearProgram(cost, bc(a, 2), bc(box.b, 1), bc(lower, 1), bc(upper, 1))
+  return lpm.LinearProgram(cost, bc(a, 2), bc(b, 1), bc(lower, 1), bc(upper, 1))
 
 
 def ray_program(dirs, gen, offset, box: BoxedPolytope, z_cap) -> lpm.LinearProgram:
@@ -144,7 +168,7 @@ def ray_program(dirs, gen, offset, box: BoxedPolytope, z_cap) -> lpm.LinearProgr
     z_cap: (r, *batch) an upper bound on z never binding for a bounded ray (:func:`ray_cap`).
 
   Returns:
-    The LP with trailing batch ``(r, *batch)``: 1 + n + k variables, p + k rows.
+    The LP with trailing batch ``(r, *batch)``: 1 + n + k variables, p + k + e rows.
   """
   dtype = dirs.dtype
   p, r = dirs.shape[:2]
@@ -158,8 +182,12 @@ def ray_program(dirs, gen, offset, box: BoxedPolytope, z_cap) -> lpm.LinearProgr
                          jnp.zeros((p, k) + full, dtype)], axis=1)
   bottom = jnp.concatenate([jnp.zeros((k, 1) + full, dtype), bc(box.a, 2),
                             bc(jnp.eye(k, dtype=dtype), 2)], axis=1)
-  a = jnp.concatenate([top, bottom], axis=0)
-  b = jnp.concatenate([bc(jnp.expand_dims(offset, 1), 1), bc(box.b, 1)], axis=0)
+  a_eq, b_eq = _eq_rows(box, dtype)
+  e = a_eq.shape[0]
+  eq = jnp.concatenate([jnp.zeros((e, 1) + full, dtype), bc(a_eq, 2),
+                        jnp.zeros((e, k) + full, dtype)], axis=1)
+  a = jnp.concatenate([top, bottom, eq], axis=0)
+  b = jnp.concatenate([bc(jnp.expand_dims(offset, 1), 1), bc(box.b, 1), bc(b_eq, 1)], axis=0)
   c = jnp.zeros((1 + n + k,), dtype).at[0].set(-1.0)
   lower = jnp.concatenate([jnp.zeros((1,), dtype), box.lower, jnp.zeros((k,), dtype)])
   upper = jnp.concatenate([bc(z_cap, 0)[None], bc(jnp.concatenate([box.upper, slack_cap(box)]), 1)],
@@ -232,16 +260,16 @@ def shoot(dirs, gen, offset, box: BoxedPolytope, *, iterations: int = lpm.DEFAUL
 
 def image_radius(gen, offset, box: BoxedPolytope, *, directions=None, refine: int = RADIUS_REFINE,
                  iterations: int = lpm.DEFAULT_ITERATIONS, tol=None) -> ImageRadius:
-  """Radius of the largest origin-centred ball in ``P = {G x + o : x in F}`` (3-D image), by ray
-  shooting along a direction set and ``refine`` rounds of restarts along the supporting normals.
+  """Radius of the largest origin-centred ball in ``P = {G x + o : x in F}`` (an image in R^p), by
+  ray shooting along a direction set and ``refine`` rounds of restarts along the supporting normals.
 
   Args:
-    gen: (3, n, *batch) G.
-    offset: (3, *batch) o.
+    gen: (p, n, *batch) G.
+    offset: (p, *batch) o.
     box: F (unbatched).
-    directions: (K, 3) unit directions surrounding the origin; default
-      ``sphere_directions(RADIUS_DIRECTIONS)``. Its :func:`covering_angle` theta gives
-      ``R <= radius <= R / cos(theta)``.
+    directions: (K, p) unit directions surrounding the origin; default (p = 3 only)
+      ``sphere_directions(RADIUS_DIRECTIONS)``; :func:`cross_cube_directions` for any p. Its
+      :func:`covering_angle` theta gives ``R <= radius <= R / cos(theta)``.
     refine: extra rounds of K rays, each along the normal of the plane its previous LP found.
     iterations: fixed interior-point iterations per ray LP.
     tol: LP tolerance.
@@ -251,7 +279,11 @@ def image_radius(gen, offset, box: BoxedPolytope, *, directions=None, refine: in
   """
   dtype = gen.dtype
   nb = gen.ndim - 2
-  u = jnp.asarray(sphere_directions() if directions is None else directions, dtype)  # (K, 3)
+  if directions is None and gen.shape[0] != 3:
+    raise ValueError(f"give a direction set for a {gen.shape[0]}-dimensional image")
+  u = jnp.asarray(sphere_directions() if directions is None else directions, dtype)  # (K, p)
+  if u.shape[1] != gen.shape[0]:
+    raise ValueError(f"directions of dimension {u.shape[1]} for a {gen.shape[0]}-dimensional image")
   inf = jnp.asarray(jnp.inf, dtype)
   fmin = lambda x: linalg.fold(jnp.minimum, x)
 
@@ -306,22 +338,39 @@ def sphere_directions(k: int = RADIUS_DIRECTIONS) -> np.ndarray:
   return _fibonacci(int(k)).copy()
 
 
+def cross_cube_directions(dim: int) -> np.ndarray:
+  """The ``2 dim + 2^dim`` unit vectors ``+-e_i`` and ``(+-1, ..., +-1) / sqrt(dim)`` in R^dim (the
+  vertices of the cross-polytope and of the cube), (K, dim) float64: a symmetric direction set for
+  :func:`image_radius` in any dimension (dim = 6: 76 directions, covering angle 47.6 degrees; see
+  :func:`covering_angle`)."""
+  if not 2 <= dim <= 10:
+    raise ValueError(f"dimension must be 2..10, got {dim}")
+  axes = np.concatenate([np.eye(dim), -np.eye(dim)])
+  signs = np.asarray(list(itertools.product((1.0, -1.0), repeat=dim))) / np.sqrt(dim)
+  return np.concatenate([axes, signs])
+
+
 def covering_angle(directions) -> float:
   """Covering angle theta of a unit direction set: every unit vector is within theta of one of them.
 
   The points of the sphere farthest from the set are the vertices of its spherical Voronoi diagram,
-  i.e. the circumcentres of its spherical Delaunay triangles, which are the facets of the convex
-  hull of the set: theta is the largest ``arccos(h)`` over hull facets ``{x : a.x = h}`` (|a| = 1).
-  Brute force over all triples (O(k^4) work): meant for sets of up to a few hundred directions.
+  i.e. the circumcentres of its spherical Delaunay cells, which are the facets of the convex hull of
+  the set: theta is the largest ``arccos(h)`` over hull facets ``{x : a.x = h}`` (|a| = 1). In R^3 by
+  brute force over all triples (O(k^4) work: meant for sets of up to a few hundred directions); in
+  other dimensions from Qhull's facets (``scipy.spatial.ConvexHull``).
 
   Args:
-    directions: (k, 3) directions (normalised here).
+    directions: (k, d) directions (normalised here).
 
   Returns:
     theta in radians (pi/2 or more if the set does not surround the origin).
   """
   p = np.asarray(directions, np.float64)
   p = p / np.linalg.norm(p, axis=1, keepdims=True)
+  if p.shape[1] != 3:
+    from scipy.spatial import ConvexHull  # third-party, loaded only for d != 3
+    eq = ConvexHull(p).equations  # a.x + c <= 0 inside, |a| = 1: the facet's offset is -c
+    return float(np.arccos(np.clip(-eq[:, -1], -1.0, 1.0)).max())
   k = p.shape[0]
   worst = 0.0
   triples = np.asarray(list(itertools.combinations(range(k), 3)), dtype=np.int64)

@@ -1,10 +1,18 @@
 """What the grasp objective reads of the fingers' maps: FtM, the distance to the reachable set and
-reachability on one padded grid per problem, and sites to draw starts from.
+reachability on one padded grid per problem, and sites to draw starts from; with the hand, what each
+voxel's stored pose means for the wrench quality and for collisions.
 
 ``dist`` is the distance from a contact to the finger's nearest reachable voxel centre (an exact
 Euclidean distance transform of the map, interpolated, and extended linearly beyond the grid), 0
 inside the reachable set. The fields of a set of maps are built once and kept in
 :mod:`ftm_jax.cache` under a digest of the maps' arrays.
+
+:class:`HandFields` (:func:`hand_fields_for`) holds, for every reachable voxel of every grasping
+finger, at the voxel's stored configuration ``q`` (paper Sec. III-E): the fingertip force zonotope
+``J^{+T} P_tau`` (from the Jacobian by MuJoCo's C API, :func:`ftm_jax.hand.mujoco_c.jacobians_at`,
+and :func:`ftm_jax.grasp.wrench.fingertip_polytope`) and the segment ends of the finger's link
+capsules (:func:`ftm_jax.hand.links.capsules_at`); plus the static capsules (palm, other fingers at
+the reference configuration). The objective reads the row of the voxel that holds the contact.
 
 References:
   Felzenszwalb, Huttenlocher, "Distance transforms of sampled functions", Theory of Computing 8,
@@ -19,9 +27,16 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+import jax
+
 from ftm_jax import cache
 from ftm_jax.errors import FtmError
+from ftm_jax.grasp import collision as gc
+from ftm_jax.grasp import wrench as gw
 from ftm_jax.grasp.problem import GraspProblem
+from ftm_jax.hand import links
+from ftm_jax.hand.model import Hand
+from ftm_jax.hand.mujoco_c import jacobians_at, mj_data_at
 from ftm_jax.maps.ftm_map import FtmMap
 from ftm_jax.maps.grid import trilinear, voxel_ijk
 
@@ -188,3 +203,171 @@ def _build_fields(ms, dtype) -> GraspFields:
   return GraspFields(arr(grids), jnp.asarray([m.shape for m in ms], jnp.int32),
                      arr([m.origin for m in ms]), arr([m.voxel_size for m in ms]), arr(fmvs),
                      arr(floors), arr(sites), arr(cdfs))
+
+
+# ------------------------------------------------------------------------------- per-voxel poses
+
+class HandFields(NamedTuple):
+  """Per reachable voxel of each grasping finger (stacked over fingers; a jit argument): what its
+  stored pose gives the wrench quality and the collision penalties.
+
+  Attributes:
+    row: (n_f, nx, ny, nz) int32: the voxel's row in the arrays below, -1 where unreachable (padded
+      like :attr:`GraspFields.grid`).
+    centre: (n_f, V, 3) the fingertip force zonotope's centre ``J^{+T} (C mid)`` (N).
+    generators: (n_f, V, 3, n) its generators (merged parallel ones; zero columns pad).
+    ok: (n_f, V) bool: the Jacobian is regular (else the finger applies no force).
+    ends: (n_f, V, K, 2, 3) the finger's link capsules' segment ends (hand frame, m).
+    radius: (n_f, K) capsule radii (m; 0 on padding).
+    valid: (n_f, K) bool: a real capsule (not padding).
+    tip: (n_f, K) bool: the capsule is on the fingertip body.
+    allowance: (n_f,) depth of the fingertip point inside its own fingertip-body capsules (m).
+    static_ends: (S, 2, 3) static capsules (palm and the other fingers at ``qpos0``).
+    static_radius: (S,) their radii.
+    static_pair: (n_f, K, S) bool: capsule pairs to test (MuJoCo's parent/child filter applied,
+      and pairs that already overlap at the reference configuration, a model's designed overlaps,
+      left out).
+    box_centre: (B, 3) static boxes' centres (hand frame).
+    box_rot: (B, 3, 3) their axes (columns).
+    box_half: (B, 3) their half extents.
+    box_pair: (n_f, K, B) bool: link-box pairs to test (the same filters).
+    finger_pair: (n_f, n_f, K, K) bool: link pairs of two fingers to test (pairs overlapping at
+      the reference configuration left out).
+    tips: (n_f, V, 3) the fingertip at each voxel's stored pose (hand frame, m).
+    base: (n_f, 3) each finger's first joint position (hand frame, m).
+  """
+  row: jnp.ndarray
+  centre: jnp.ndarray
+  generators: jnp.ndarray
+  ok: jnp.ndarray
+  ends: jnp.ndarray
+  radius: jnp.ndarray
+  valid: jnp.ndarray
+  tip: jnp.ndarray
+  allowance: jnp.ndarray
+  static_ends: jnp.ndarray
+  static_radius: jnp.ndarray
+  static_pair: jnp.ndarray
+  box_centre: jnp.ndarray
+  box_rot: jnp.ndarray
+  box_half: jnp.ndarray
+  box_pair: jnp.ndarray
+  finger_pair: jnp.ndarray
+  tips: jnp.ndarray
+  base: jnp.ndarray
+
+
+def _q_digest(m: FtmMap) -> str:
+  h = hashlib.sha256(digest(m).encode())
+  h.update(np.ascontiguousarray(np.asarray(m.q, np.float64)).tobytes())
+  return h.hexdigest()
+
+
+def hand_fields_for(hand: Hand, maps, problem: GraspProblem, dtype=None) -> HandFields:
+  """The :class:`HandFields` of the problem's fingers (``problem.fingers`` order), built once per
+  hand, set of maps (by content, stored poses included) and dtype, and kept in :mod:`ftm_jax.cache`.
+
+  Raises:
+    FtmError: a finger has no map, or no collision geom.
+  """
+  dtype = dtype or jnp.result_type(float)
+  if isinstance(maps, FtmMap):
+    maps = {maps.finger: maps}
+  missing = [f for f in problem.fingers if f not in maps]
+  if missing:
+    raise FtmError(f"no map for finger(s) {missing}", field="fingers")
+  ms = [maps[f] for f in problem.fingers]
+  key = ("grasp.hand_fields", hand.fingerprint, tuple(problem.fingers),
+         tuple(_q_digest(m) for m in ms), str(dtype))
+  return cache.program(key, lambda: _build_hand_fields(hand, ms, problem.fingers, dtype))
+
+
+def _build_hand_fields(hand: Hand, ms, names, dtype) -> HandFields:
+  shape = tuple(int(v) for v in np.max([m.shape for m in ms], axis=0))
+  v_max = max(m.num_reachable for m in ms)
+  caps = [links.finger_capsules(hand, n) for n in names]
+  k_max = max(c.count for c in caps)
+  static, boxes = links.static_geoms(hand, names)
+  s_ends = links.capsule_endpoints(hand, static).reshape(-1, 2, 3)
+  b_centre, b_rot = links.box_poses(hand, boxes)
+  q0 = {n: hand.qpos0[hand.finger(n).qpos_adr] for n in names}
+  ref = [np.pad(links.capsule_endpoints(hand, c, q0), ((0, k_max - c.count), (0, 0), (0, 0)))
+         for c in caps]                                                       # (K, 2, 3) at qpos0
+  polys, rows, ends, radius, valid, tip, allow, pairs, bpairs = [], [], [], [], [], [], [], [], []
+  tip_pos, bases = [], []
+  ref_data = mj_data_at(hand, {})
+  for f_i, (n, m, cap) in enumerate(zip(names, ms, caps)):
+    spec = hand.finger(n).spec
+    idx = np.argwhere(m.reachable)
+    grid = -np.ones(shape, np.int32)
+    grid[tuple(idx.T)] = np.arange(len(idx), dtype=np.int32)
+    rows.append(grid)
+    q = np.asarray(m.q, np.float64)[m.reachable]
+    tips_n, jac = jacobians_at(hand, n, q)
+    tip_pos.append(tips_n)
+    first = links.finger_bodies(hand, n)[0]
+    bases.append((ref_data.xpos[first] - np.asarray(hand.frame_origin))
+                 @ np.asarray(hand.frame_rotation))
+    tc, tg = gw.torque_zonotope(spec.coupling, spec.f_min, spec.f_max)
+    with jax.ensure_compile_time_eval():
+      poly = jax.vmap(lambda j: gw.fingertip_polytope(j, jnp.asarray(tc, j.dtype),
+                                                      jnp.asarray(tg, j.dtype)))(
+          jnp.asarray(jac, dtype))
+      zono = jax.vmap(gw.force_zonotope)(poly)
+    polys.append((np.asarray(zono.center), np.asarray(zono.generators), np.asarray(poly.ok)))
+    e = links.capsules_at(hand, n, cap, q)                                     # (V, K, 2, 3)
+    pad_k = k_max - cap.count
+    ends.append(np.pad(e, ((0, 0), (0, pad_k), (0, 0), (0, 0))))
+    radius.append(np.pad(cap.radius, (0, pad_k)))
+    valid.append(np.pad(np.ones(cap.count, bool), (0, pad_k)))
+    tip.append(np.pad(cap.tip, (0, pad_k)))
+    allow.append(links.tip_depth(hand, n, cap))
+    with jax.ensure_compile_time_eval():
+      d_ref = np.asarray(gc.pair_depth(jnp.asarray(ref[f_i][:cap.count]), jnp.asarray(cap.radius),
+                                       jnp.asarray(s_ends), jnp.asarray(static.radius)))
+      b_ref = np.asarray(gc.box_depth(jnp.asarray(ref[f_i][:cap.count]), jnp.asarray(cap.radius),
+                                      jnp.asarray(b_centre), jnp.asarray(b_rot),
+                                      jnp.asarray(boxes.half)))
+    pair = np.zeros((k_max, static.count), bool)
+    bpair = np.zeros((k_max, boxes.count), bool)
+    for a in range(cap.count):
+      for b in range(static.count):
+        pair[a, b] = (not links.skip_pair(hand.mj_model, int(cap.body[a]), int(static.body[b]))
+                      and d_ref[a, b] < 0)
+      for b in range(boxes.count):
+        bpair[a, b] = (not links.skip_pair(hand.mj_model, int(cap.body[a]), int(boxes.body[b]))
+                       and b_ref[a, b] < 0)
+    pairs.append(pair)
+    bpairs.append(bpair)
+  n_f = len(names)
+  fpair = np.zeros((n_f, n_f, k_max, k_max), bool)
+  for i in range(n_f):
+    for j in range(i + 1, n_f):
+      with jax.ensure_compile_time_eval():
+        d = np.asarray(gc.pair_depth(jnp.asarray(ref[i]), jnp.asarray(radius[i]),
+                                     jnp.asarray(ref[j]), jnp.asarray(radius[j])))
+      fpair[i, j] = (d < 0) & valid[i][:, None] & valid[j][None, :]
+  n_max = max(p[1].shape[-1] for p in polys)
+  pad_v = lambda x: np.concatenate([x, np.repeat(x[:1], v_max - len(x), axis=0)])
+  centre = np.stack([pad_v(p[0]) for p in polys])
+  gens = np.stack([pad_v(np.pad(p[1], ((0, 0), (0, 0), (0, n_max - p[1].shape[-1]))))
+                   for p in polys])
+  ok = np.stack([pad_v(p[2]) for p in polys])
+  arr = lambda x: jnp.asarray(np.asarray(x), dtype)
+  return HandFields(jnp.asarray(np.stack(rows)), arr(centre), arr(gens), jnp.asarray(ok),
+                    arr(np.stack([pad_v(e) for e in ends])), arr(radius),
+                    jnp.asarray(np.stack(valid)), jnp.asarray(np.stack(tip)), arr(allow),
+                    arr(s_ends), arr(static.radius), jnp.asarray(np.stack(pairs)),
+                    arr(b_centre), arr(b_rot), arr(boxes.half), jnp.asarray(np.stack(bpairs)),
+                    jnp.asarray(fpair), arr(np.stack([pad_v(t) for t in tip_pos])), arr(bases))
+
+
+def voxel_rows(hand_fields: HandFields, fields: GraspFields, points):
+  """Each finger's row (n_f,) int32 in :class:`HandFields` for its contact (n_f, 3), and whether the
+  contact's voxel is reachable (the voxel :func:`interpolate` calls the contact's)."""
+  def one(row, shape, origin, h, p):
+    hi = origin + h * (shape - 1).astype(p.dtype)
+    node = jnp.clip(voxel_ijk(jnp.clip(p, origin, hi), origin, h), 0, shape - 1)
+    r = row[node[0], node[1], node[2]]
+    return jnp.maximum(r, 0), r >= 0
+  return jax.vmap(one)(hand_fields.row, fields.shape, fields.origin, fields.voxel_size, points)

@@ -9,6 +9,14 @@ enumerated assignment, or one per random assignment). The only difference in the
 quaternion-norm term, which conditions gradient steps and does not change which rotation is best, is
 off by default (``weights.norm = 0``) since PSO takes no gradient steps.
 
+:func:`standard_swarm` is the textbook swarm with a constant inertia (w = 0.7, c1 = c2 = 1.5, 64
+particles per assignment), the baseline of the time-to-best measurement; its iterations do not depend
+on the iteration count, so a run of k iterations is exactly the first k of a longer one. Both run on
+whatever :func:`ftm_jax.grasp.optimize_grasp` climbs (``quality``, collision penalties with the
+hand; with ``quality="wrench"`` each particle tracks its own wrench directions, as each Adam start
+does, descending by an angle ``descent * max(2^(-t/50), 0.01)``), and, with the hand, their best
+answers are re-evaluated, ranked and verified the same way.
+
 Per iteration t of T, for every particle (all swarms in one ``vmap``-ed, ``jit``-compiled
 ``lax.scan``):
 
@@ -37,24 +45,48 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ftm_jax.grasp import fields as gf
+from ftm_jax.errors import FtmError
 from ftm_jax.grasp import problem as gp
 from ftm_jax.grasp import rotations as gr
 from ftm_jax.grasp import score as gs
 from ftm_jax.grasp import starts as gst
 from ftm_jax.grasp import search
+from ftm_jax.grasp import support as gsup
+from ftm_jax.grasp import wrench as gw
+from ftm_jax.grasp.result import GraspResult, empty, make_result
+
+#: The standard swarm of :func:`standard_swarm`: constant inertia, acceleration coefficients.
+STANDARD = dict(inertia=(0.7, 0.7), cognitive=1.5, social=1.5)
 
 
-@functools.partial(jax.jit, static_argnames=("iterations", "weights"))
+@functools.partial(jax.jit, static_argnames=("iterations", "weights", "objective", "tracked"))
 def _pso_program(key, fields, contacts, centre, size, x0, lo, hi, inertia, cognitive, social,
-                 velocity_clamp, *, iterations, weights):
-  """PSO over W swarms of P particles: x0 (W, P, 7), contacts (W, n_f, 3)."""
-  ev = jax.vmap(jax.vmap(lambda z, c: gs.evaluate(fields, c, centre, size, z, weights),
-                         in_axes=(0, None)))
+                 velocity_clamp, hand, normals, fixed, screen, descent, *, iterations, weights,
+                 objective=gs.Objective(), tracked=0):
+  """PSO over W swarms of P particles: x0 (W, P, 7), contacts and normals (W, n_f, 3)."""
+  wrench = objective.quality == "wrench"
+
+  def ev1(z, c, nrm, dirs):
+    return gs.evaluate(fields, c, centre, size, z, weights, objective=objective, hand=hand,
+                       normals=nrm, directions=dirs)
+
+  def all_dirs(track):
+    return jnp.concatenate([fixed, track], axis=0) if wrench else fixed
+
+  ev = jax.vmap(jax.vmap(lambda z, c, nrm, tr: ev1(z, c, nrm, all_dirs(tr)),
+                         in_axes=(0, None, None, 0)), in_axes=(0, 0, 0, 0))
+  if wrench:
+    track0 = jax.vmap(jax.vmap(lambda z, c, nrm: search.track_init(ev1, z, c, nrm, screen, tracked),
+                               in_axes=(0, None, None)))(x0, contacts, normals)
+  else:
+    track0 = jnp.zeros(x0.shape[:2] + (0, 6), x0.dtype)
+  descend = jax.vmap(jax.vmap(gsup.descend, in_axes=(0, 0, None)), in_axes=(0, 0, None))
   vmax = velocity_clamp * (hi - lo)
   k0, key = jax.random.split(key)
   v0 = 0.5 * (jax.random.uniform(k0, x0.shape, x0.dtype, lo, hi) - x0)
-  e0 = ev(x0, contacts)
+  e0 = ev(x0, contacts, normals, track0)
+  if wrench:
+    track0 = descend(e0.sets, track0, descent)
 
   def swarm_best(score, x):
     i = jnp.argmax(score, axis=1)
@@ -73,7 +105,7 @@ def _pso_program(key, fields, contacts, centre, size, x0, lo, hi, inertia, cogni
   denom = max(iterations - 1, 1)
 
   def step(carry, t):
-    x, v, p_x, p_s, g_x, g_s, fbest = carry
+    x, v, p_x, p_s, g_x, g_s, fbest, track = carry
     w = inertia[0] + (inertia[1] - inertia[0]) * t / denom
     k1, k2 = jax.random.split(jax.random.fold_in(key, t))
     r1 = jax.random.uniform(k1, x.shape, x.dtype)
@@ -83,16 +115,19 @@ def _pso_program(key, fields, contacts, centre, size, x0, lo, hi, inertia, cogni
     x_new = jnp.clip(x + v, lo, hi)
     v = jnp.where(x_new == x + v, v, 0.0)
     x = x_new
-    e = ev(x, contacts)
+    e = ev(x, contacts, normals, track)
+    if wrench:
+      track = descend(e.sets, track, descent * jnp.maximum(jnp.exp2(-(t + 1.0) / 50.0), 0.01))
     s = jnp.where(jnp.isfinite(e.score), e.score, -jnp.inf)
     better = s > p_s
     p_x = jnp.where(better[..., None], x, p_x)
     p_s = jnp.where(better, s, p_s)
-    gx, gs = swarm_best(p_s, p_x)
+    gx, gs_ = swarm_best(p_s, p_x)
     fbest = feasible_best(fbest, e, x)
-    return (x, v, p_x, p_s, gx, gs, fbest), jnp.max(fbest[0])
+    return (x, v, p_x, p_s, gx, gs_, fbest, track), jnp.max(fbest[0])
 
-  carry = (x0, v0, x0, jnp.where(jnp.isfinite(e0.score), e0.score, -jnp.inf), g_x, g_s, fbest)
+  carry = (x0, v0, x0, jnp.where(jnp.isfinite(e0.score), e0.score, -jnp.inf), g_x, g_s, fbest,
+           track0)
   carry, trace = jax.lax.scan(step, carry, jnp.arange(iterations, dtype=x0.dtype))
   fbest = carry[6]
   trace = jnp.concatenate([jnp.max(feasible_best((jnp.zeros(x0.shape[0], x0.dtype), x0[:, 0]),
@@ -103,9 +138,17 @@ def _pso_program(key, fields, contacts, centre, size, x0, lo, hi, inertia, cogni
 def pso_grasp(maps, problem: gp.GraspProblem, *, key, particles: int = 64, iterations: int = 1000,
               swarms: int | None = None, inertia=(0.9, 0.4), cognitive: float = 2.0,
               social: float = 2.0, velocity_clamp: float = 0.2,
-              weights: gs.Weights = gs.Weights(norm=0.0),
-              max_assignments: int = 120) -> search.GraspResult:
-  """Maximise eq. 32 subject to eq. 33 with an inertia-weight particle swarm (the paper's method).
+              weights: gs.Weights = gs.Weights(norm=0.0), max_assignments: int = 120,
+              quality: str = "ftm", hand=None, collisions: bool | None = None,
+              verify: bool | None = None, friction: float | None = None,
+              edges: int = gw.PYRAMID_EDGES, torque_scale: float | None = None,
+              tolerance: float = gs.gc.TOLERANCE,
+              contact_tolerance: float = gs.gc.CONTACT_TOLERANCE,
+              clearance: float | None = None, tracked: int = search.TRACKED,
+              descent: float = search.DESCENT, alternatives: int = 4, method: str = "pso",
+              verify_options: dict | None = None) -> GraspResult:
+  """Maximise eq. 32 (or the wrench quality) subject to eq. 33 with an inertia-weight particle swarm
+  (the paper's method), on what :func:`ftm_jax.grasp.optimize_grasp` climbs.
 
   Args:
     maps: finger name -> :class:`~ftm_jax.maps.FtmMap` with at least ``problem.fingers``.
@@ -121,14 +164,28 @@ def pso_grasp(maps, problem: gp.GraspProblem, *, key, particles: int = 64, itera
     velocity_clamp: v_max as a fraction of the search box.
     weights: penalty weights of the score (default: the gradient search's, without the norm term).
     max_assignments: enumerate assignments up to this many.
+    quality, hand, collisions, verify, friction, edges, torque_scale, tolerance,
+      contact_tolerance, clearance, tracked, descent, alternatives, verify_options: as for
+      :func:`ftm_jax.grasp.optimize_grasp`.
+    method: the label of the result (``"pso"``; :func:`standard_swarm` passes ``"swarm"``).
 
   Returns:
-    A :class:`~ftm_jax.grasp.search.GraspResult` (``method="pso"``); ``trace`` and ``best_so_far``
-    are the best feasible eq. 32 value over all swarms after each iteration.
+    A :class:`~ftm_jax.grasp.result.GraspResult`; ``trace`` and ``best_so_far`` are the best
+    feasible in-search objective over all swarms after each iteration.
   """
   search._validate(problem, particles, iterations)
+  if quality == "wrench" and tracked < 1:
+    raise FtmError(f"must be >= 1, got {tracked}", field="tracked")
+  collisions = hand is not None if collisions is None else bool(collisions)
+  verify = hand is not None if verify is None else bool(verify)
+  if verify and hand is None:
+    raise FtmError("verification needs the hand (pso_grasp(..., hand=hand))", field="hand")
   t0 = time.perf_counter()
-  fields = gf.fields_for(maps, problem)
+  st = search.prepare(maps, problem, quality=quality, hand=hand, collisions=collisions,
+                      friction=friction, edges=edges, torque_scale=torque_scale,
+                      tolerance=tolerance, contact_tolerance=contact_tolerance,
+                      clearance=clearance)
+  fields = st.fields
   k_assign, k_init, k_run = jax.random.split(key, 3)
   n_assign = gp.num_assignments(problem.num_fingers, problem.num_contacts)
   if n_assign <= max_assignments:
@@ -145,18 +202,48 @@ def pso_grasp(maps, problem: gp.GraspProblem, *, key, particles: int = 64, itera
   f = lambda x: jnp.asarray(x, dtype)
   best_obj, best_z, trace, _ = _pso_program(
       k_run, fields, contacts, f(problem.centre), f(problem.size), x0, lo, hi, f(inertia),
-      f(cognitive), f(social), f(velocity_clamp), iterations=int(iterations), weights=weights)
+      f(cognitive), f(social), f(velocity_clamp), st.hand_fields, f(st.normals[assign]),
+      f(st.fixed), f(st.screen), f(descent), iterations=int(iterations), weights=weights,
+      objective=st.objective, tracked=int(tracked) if quality == "wrench" else 0)
   best_obj, best_z, trace = jax.device_get((best_obj, best_z, trace))
   info = {"particles": int(particles), "swarms": int(w), "iterations": int(iterations),
           "evaluations": int(w * particles * (iterations + 1)),
           "assignments": "enumerated" if enumerated else "random",
           "inertia": list(inertia), "cognitive": cognitive, "social": social,
-          "velocity_clamp": velocity_clamp, "weights": weights._asdict(),
-          "seconds": time.perf_counter() - t0}
-  i = int(np.argmax(best_obj))
+          "velocity_clamp": velocity_clamp, "weights": weights._asdict(), "quality": quality,
+          "collisions": collisions, "verify": verify, "search_seconds": time.perf_counter() - t0}
   trace = np.asarray(trace)
-  if not best_obj[i] > 0:
+  order = [int(s) for s in np.argsort(-best_obj, kind="stable") if best_obj[s] > 0]
+  if not order:
     info["message"] = "no particle reached a feasible pose"
-    return search._empty(trace, trace, "pso", info)
-  return search.make_result(fields, problem, best_z[i], assign[i], trace=trace, best_so_far=trace,
-                            method="pso", info=info)
+    info["seconds"] = time.perf_counter() - t0
+    return empty(trace, trace, method, info, quality)
+  results = [make_result(fields, problem, best_z[s], assign[s], trace=trace, best_so_far=trace,
+                         method=method, info=info, quality=quality)
+             for s in order[:1 + max(int(alternatives), 0)]]
+  results = [r for r in results if r.feasible]
+  return search.finish(results, hand, maps, problem, st, verify=verify, t0=t0, trace=trace,
+                       best_so_far=trace, method=method, info=info, verify_options=verify_options)
+
+
+def standard_swarm(maps, problem: gp.GraspProblem, *, key, particles: int = 64,
+                   iterations: int = 1000, **kwargs) -> GraspResult:
+  """The standard particle swarm: constant inertia 0.7, c1 = c2 = 1.5, ``particles`` per assignment
+  (:data:`STANDARD`; velocity clamp and start distribution as :func:`pso_grasp`'s). Its iterations
+  do not depend on ``iterations``: a run of k iterations is the first k of a longer one, so its
+  time to its best is measurable.
+
+  Args:
+    maps, problem, key: as for :func:`pso_grasp`.
+    particles: particles per swarm (one swarm per assignment).
+    iterations: iterations.
+    **kwargs: further :func:`pso_grasp` arguments (not ``inertia``, ``cognitive``, ``social``).
+
+  Returns:
+    A :class:`~ftm_jax.grasp.result.GraspResult` with ``method="swarm"``.
+  """
+  clash = sorted(set(kwargs) & {"inertia", "cognitive", "social", "method"})
+  if clash:
+    raise FtmError(f"the standard swarm fixes {clash}", field=clash[0])
+  return pso_grasp(maps, problem, key=key, particles=particles, iterations=iterations,
+                   method="swarm", **STANDARD, **kwargs)

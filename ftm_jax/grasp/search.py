@@ -1,8 +1,20 @@
-"""Gradient search for the object pose and finger assignment of the paper's Sec. V (eqs. 32-33).
+"""Gradient search for the object pose and finger assignment of the paper's Sec. V (eqs. 32-33),
+on the paper's objective or on the grasp's wrench quality, with collision penalties and answers
+that are verified.
 
 The paper maximises eq. 32 with a particle swarm. The FtM maps are trilinear interpolants, so the
 objective is differentiable almost everywhere in the object pose; :func:`optimize_grasp` runs Adam on
-the penalised log objective of :func:`ftm_jax.grasp.score.evaluate` from many starts at once:
+the penalised log objective of :func:`ftm_jax.grasp.score.evaluate` from many starts at once.
+``quality="wrench"`` climbs instead the wrench quality of the contacts at the voxels' stored poses
+(its support-function estimate, :mod:`ftm_jax.grasp.support`): each start carries ``tracked``
+wrench directions that descend the support function one normalised subgradient step per step (by
+an angle that decays with the step size), beside the 12 coordinate directions; the estimate is the
+smallest support value over them, its gradient in the pose the envelope theorem's (directions held
+fixed). Given the hand, the search also penalises link collisions at the stored poses
+(:mod:`ftm_jax.grasp.collision`), ranks its best answers by the exact wrench quality (LPs,
+``quality="wrench"``), and verifies them (:func:`ftm_jax.grasp.verify.verify_grasp`) best first,
+returning the first that passes: a result that failed verification is never feasible. The search
+proper:
 
 * screening: ``candidates`` poses drawn by :func:`~ftm_jax.grasp.starts.sample_starts` (random
   rotation; contacts' centroid at the centroid of FtM-weighted random reachable voxels of the
@@ -42,44 +54,24 @@ import optax
 
 from ftm_jax.errors import FtmError
 from ftm_jax.grasp import fields as gf
+from ftm_jax.grasp import hold as gh
 from ftm_jax.grasp import problem as gp
 from ftm_jax.grasp import rotations as gr
 from ftm_jax.grasp import score as gs
 from ftm_jax.grasp import starts as gst
+from ftm_jax.grasp import support as gsup
+from ftm_jax.grasp import verify as gv
+from ftm_jax.grasp import wrench as gw
+from ftm_jax.grasp.result import GraspResult, empty, make_result
 
-
-class GraspResult(NamedTuple):
-  """The answer of a grasp search.
-
-  Attributes:
-    feasible: whether a feasible pose was found (see :mod:`ftm_jax.grasp.problem`).
-    pose: the best :class:`~ftm_jax.grasp.problem.ObjectPose`, or None when not feasible (no pose is
-      returned for a problem that was not satisfied).
-    assignment: finger -> contact index (into ``problem.contacts``), or None when not feasible.
-    objective: eq. 32, the product of the fingers' interpolated FtM (N^n_f); 0.0 when not feasible.
-    ftm: finger -> interpolated FtM at its contact (N); empty when not feasible.
-    contacts: finger -> (3,) contact point in the hand frame (m), or None.
-    margins: finger -> eq. 33 value ``d0 . (x_o - x_f(i))`` (m); empty when not feasible.
-    params: (7,) search vector of the pose, or None.
-    trace: eq. 32 objective of the best answer's iterates, step by step (0 where infeasible),
-      through every round of the gradient search; for PSO the best so far per iteration.
-    best_so_far: best feasible eq. 32 objective over all starts up to each step (per iteration for
-      PSO), same length as ``trace``.
-    method: ``"adam"`` or ``"pso"``.
-    info: starts, steps, assignments searched, seconds, and a ``message`` when not feasible.
-  """
-  feasible: bool
-  pose: gr.ObjectPose | None
-  assignment: dict | None
-  objective: float
-  ftm: dict
-  contacts: dict | None
-  margins: dict
-  params: np.ndarray | None
-  trace: np.ndarray
-  best_so_far: np.ndarray
-  method: str
-  info: dict
+#: Wrench directions every evaluation of the wrench estimate includes: +-e_i of R^6.
+FIXED_DIRECTIONS = np.concatenate([np.eye(6), -np.eye(6)])
+#: Directions tracked per start (``quality="wrench"``).
+TRACKED = 12
+#: Initial angle (rad) of the tracked directions' descent steps.
+DESCENT = 0.2
+#: Default screening candidates with ``quality="wrench"`` (each costs 76 support evaluations).
+WRENCH_CANDIDATES = 2048
 
 
 def assignment_batch(key, problem: gp.GraspProblem, count: int, max_assignments: int):
@@ -144,13 +136,26 @@ def make_schedule(steps: int, learning_rate: float, half_life: float, rounds: in
   return Schedule(cat(rate, np.float64), cat(restart, np.int32), cat(rnd, np.int32))
 
 
-@functools.partial(jax.jit, static_argnames=("per_block", "starts_per_block", "elite", "weights"))
-def _adam_program(key, fields, contacts, centre, size, schedule, stop, perturbation, *, per_block,
-                  starts_per_block, elite, weights):
+def track_init(ev_dirs, z, c, n, screen, tracked: int):
+  """The ``tracked`` directions (tracked, 6) of the screening set with the smallest support values at
+  a pose (the wrench estimate's starting directions)."""
+  e = ev_dirs(z, c, n, screen)
+  vals = gsup.wrench_support(e.sets, gsup.normalise(screen))
+  return screen[jnp.argsort(vals)[:tracked]]
+
+
+@functools.partial(jax.jit, static_argnames=("per_block", "starts_per_block", "elite", "weights",
+                                             "objective", "tracked"))
+def _adam_program(key, fields, contacts, centre, size, schedule, stop, perturbation, hand, normals,
+                  fixed, screen, descent, *, per_block, starts_per_block, elite, weights,
+                  objective=gs.Objective(), tracked=0):
   """Screening, then the phase table's Adam steps (the first ``stop`` of them) from the starts.
 
-  ``contacts`` (B, n_f, 3) holds one block per assignment: ``per_block`` candidates are drawn per
-  block and its ``starts_per_block`` best by score kept as starts.
+  ``contacts`` (B, n_f, 3) holds one block per assignment (``normals`` alike): ``per_block``
+  candidates are drawn per block and its ``starts_per_block`` best by score kept as starts. With
+  ``objective.quality == "wrench"``, candidates are screened on the ``screen`` directions, and every
+  evaluation uses ``fixed`` plus each start's ``tracked`` directions, which descend by ``descent``
+  times the step's rate relative to the first (floored at 1 % of it) per step.
 
   Returns:
     ``(best_obj (S,), best_z (S, 7), objs (T + 1, S), sources (T, S), last Evaluation, block (S,))``:
@@ -160,22 +165,33 @@ def _adam_program(key, fields, contacts, centre, size, schedule, stop, perturbat
   """
   n_blocks = contacts.shape[0]
   k_cand, k_rounds = jax.random.split(key)
+  wrench = objective.quality == "wrench"
 
-  def ev(z, c):
-    return gs.evaluate(fields, c, centre, size, z, weights)
+  def ev_dirs(z, c, nrm, dirs):
+    return gs.evaluate(fields, c, centre, size, z, weights, objective=objective, hand=hand,
+                       normals=nrm, directions=dirs)
 
   cand_c = jnp.repeat(contacts, per_block, axis=0)                      # (B * per_block, n_f, 3)
+  cand_n = jnp.repeat(normals, per_block, axis=0)
   z_c = gst.sample_starts(k_cand, fields, cand_c, n_blocks * per_block)
-  score = jax.vmap(ev)(z_c, cand_c).score.reshape(n_blocks, per_block)
+  score = jax.vmap(lambda z, c, nrm: ev_dirs(z, c, nrm, screen).score)(z_c, cand_c, cand_n)
+  score = score.reshape(n_blocks, per_block)
   score = jnp.where(jnp.isfinite(score), score, -jnp.inf)
   _, top = jax.lax.top_k(score, starts_per_block)                       # (B, k)
   pick = (top + per_block * jnp.arange(n_blocks)[:, None]).reshape(-1)
-  z0, c0, block0 = z_c[pick], cand_c[pick], pick // per_block
+  z0, c0, n0, block0 = z_c[pick], cand_c[pick], cand_n[pick], pick // per_block
   n = z0.shape[0]
   t_max = schedule.rate.shape[0]
+  if wrench:
+    track0 = jax.vmap(lambda z, c, nrm: track_init(ev_dirs, z, c, nrm, screen, tracked))(z0, c0, n0)
+  else:
+    track0 = jnp.zeros((n, 0, 6), z0.dtype)
 
-  def neg_score(z, c):
-    e = ev(z, c)
+  def all_dirs(track):
+    return jnp.concatenate([fixed, track], axis=0) if wrench else fixed
+
+  def neg_score(z, c, nrm, track):
+    e = ev_dirs(z, c, nrm, all_dirs(jax.lax.stop_gradient(track)))
     return -e.score, e
   value_grad = jax.vmap(jax.value_and_grad(neg_score, has_aux=True))
   adam = optax.scale_by_adam()
@@ -186,13 +202,14 @@ def _adam_program(key, fields, contacts, centre, size, schedule, stop, perturbat
                            jnp.full(4, 0.5 * perturbation * h / size)]).astype(z0.dtype)
   ident = jnp.arange(n)
   copies = jnp.concatenate([jnp.arange(elite), ident[elite:] % elite])    # slot -> elite rank
+  rate0 = jnp.maximum(jnp.max(schedule.rate), jnp.finfo(z0.dtype).tiny)
 
   def keep(best_obj, best_z, e, z):
     better = e.feasible & (e.objective > best_obj)
     return jnp.where(better, e.objective, best_obj), jnp.where(better[:, None], z, best_z)
 
   def body(t, carry):
-    z, state, best_obj, best_z, c, block, objs, srcs = carry
+    z, state, best_obj, best_z, c, nrm, track, block, objs, srcs = carry
     kind = schedule.restart[t]
     # refinement start: slot i continues from the (i mod elite)-th best answer, moved (but the
     # first ``elite`` slots, which keep the elite as they are); polish start: every slot from its
@@ -204,33 +221,96 @@ def _adam_program(key, fields, contacts, centre, size, schedule, stop, perturbat
     noise = jnp.where((kind == 1) & (ident >= elite)[:, None], noise, 0.0)
     fresh = kind > 0
     z = jnp.where(fresh, best_z[src] + noise, z)
-    best_obj, best_z, c, block = best_obj[src], best_z[src], c[src], block[src]
+    best_obj, best_z, c, nrm, block = best_obj[src], best_z[src], c[src], nrm[src], block[src]
+    track = track[src]
     state = jax.tree_util.tree_map(lambda a, b: jnp.where(fresh, a, b), adam.init(z), state)
-    (_, e), g = value_grad(z, c)
+    (_, e), g = value_grad(z, c, nrm, track)
     best_obj, best_z = keep(best_obj, best_z, e, z)
     g = jnp.where(jnp.isfinite(g), g, 0.0)
     upd, state = adam.update(g, state)
+    if wrench:
+      angle = descent * jnp.maximum(schedule.rate[t] / rate0, 0.01)
+      track = jax.vmap(lambda sets, u: gsup.descend(sets, u, angle))(e.sets, track)
     z = z - schedule.rate[t] * upd
-    return (z, state, best_obj, best_z, c, block, objs.at[t].set(e.objective),
+    return (z, state, best_obj, best_z, c, nrm, track, block, objs.at[t].set(e.objective),
             srcs.at[t].set(src))
 
   objs = jnp.zeros((t_max + 1, n), z0.dtype)
   srcs = jnp.zeros((t_max, n), jnp.int32)
-  init = (z0, adam.init(z0), jnp.zeros(n, z0.dtype), z0, c0, block0, objs, srcs)
-  z, _, best_obj, best_z, c, block, objs, srcs = jax.lax.fori_loop(0, stop, body, init)
-  (_, e), _ = value_grad(z, c)
+  init = (z0, adam.init(z0), jnp.zeros(n, z0.dtype), z0, c0, n0, track0, block0, objs, srcs)
+  z, _, best_obj, best_z, c, nrm, track, block, objs, srcs = jax.lax.fori_loop(0, stop, body, init)
+  (_, e), _ = value_grad(z, c, nrm, track)
   best_obj, best_z = keep(best_obj, best_z, e, z)
+  e = e._replace(sets=None)
   return best_obj, best_z, objs.at[stop].set(e.objective), srcs, e, block
 
 
-def optimize_grasp(maps, problem: gp.GraspProblem, *, key, starts: int = 48, steps: int = 200,
-                   learning_rate: float = 0.03, half_life: float = 30.0, candidates: int = 12288,
-                   rounds: int = 4, refine_steps: int = 100, refine_rate: float = 0.01,
-                   refine_half_life: float = 15.0, elite: int = 4, perturbation: float = 1.0,
-                   polish_steps: int = 200, polish_rate: float = 0.001,
+class Settings(NamedTuple):
+  """What :func:`optimize_grasp` and :func:`ftm_jax.grasp.pso.pso_grasp` share beyond the maps: the
+  objective, the hand's fields and the arrays the programs take (see :func:`prepare`)."""
+  objective: gs.Objective
+  fields: gf.GraspFields
+  hand_fields: gf.HandFields | None
+  normals: np.ndarray
+  fixed: np.ndarray
+  screen: np.ndarray
+
+
+def prepare(maps, problem: gp.GraspProblem, *, quality: str, hand, collisions, friction, edges,
+            torque_scale, tolerance, contact_tolerance, clearance=None) -> Settings:
+  """Check the quality settings and build the fields a search needs.
+
+  Raises:
+    FtmError: an unknown quality, ``"wrench"`` or collisions without a hand, ``"wrench"`` without
+      surface normals, a bad friction coefficient or pyramid.
+  """
+  if quality not in gs.QUALITIES:
+    raise FtmError(f"must be one of {list(gs.QUALITIES)}, got {quality!r}", field="quality")
+  if hand is None and (quality == "wrench" or collisions):
+    raise FtmError("the wrench quality and the collision penalties need the hand "
+                   "(optimize_grasp(..., hand=hand))", field="hand")
+  if quality == "wrench" and problem.normals is None:
+    raise FtmError("the wrench quality needs the contacts' surface normals (make the problem from "
+                   "an object)", field="normals")
+  mu = problem.friction if friction is None else float(friction)
+  if not mu > 0:
+    raise FtmError(f"must be positive, got {mu}", field="friction")
+  if int(edges) < 3:
+    raise FtmError(f"a friction pyramid needs at least 3 edges, got {edges}", field="edges")
+  scale = problem.size if torque_scale is None else float(torque_scale)
+  if not scale > 0:
+    raise FtmError(f"must be positive, got {scale}", field="torque_scale")
+  fields = gf.fields_for(maps, problem)
+  if clearance is None:
+    clearance = 0.5 * float(np.min(np.asarray(fields.voxel_size)))
+  objective = gs.Objective(quality=quality, shape=problem.shape, friction=float(mu),
+                           edges=int(edges), torque_scale=float(scale),
+                           collisions=bool(collisions), tolerance=float(tolerance),
+                           contact_tolerance=float(contact_tolerance), clearance=float(clearance))
+  hand_fields = (gf.hand_fields_for(hand, maps, problem)
+                 if hand is not None and (quality == "wrench" or collisions) else None)
+  normals = (np.zeros_like(np.asarray(problem.contacts)) if problem.normals is None
+             else np.asarray(problem.normals))
+  return Settings(objective, fields, hand_fields, normals, FIXED_DIRECTIONS, gw.DIRECTIONS)
+
+
+def optimize_grasp(maps, problem: gp.GraspProblem, *, key, quality: str = "ftm", hand=None,
+                   collisions: bool | None = None, verify: bool | None = None,
+                   friction: float | None = None, edges: int = gw.PYRAMID_EDGES,
+                   torque_scale: float | None = None, tolerance: float = gs.gc.TOLERANCE,
+                   contact_tolerance: float = gs.gc.CONTACT_TOLERANCE,
+                   clearance: float | None = None, alternatives: int = 4,
+                   starts: int = 48, steps: int = 200,
+                   learning_rate: float = 0.03, half_life: float = 30.0,
+                   candidates: int | None = None, rounds: int = 4, refine_steps: int = 100,
+                   refine_rate: float = 0.01, refine_half_life: float = 15.0, elite: int = 4,
+                   perturbation: float = 1.0, polish_steps: int = 200, polish_rate: float = 0.001,
                    polish_half_life: float = 15.0, stop_after: int | None = None,
-                   weights: gs.Weights = gs.Weights(), max_assignments: int = 120) -> GraspResult:
-  """Maximise eq. 32 subject to eq. 33 by multi-start Adam over the object pose (and assignment).
+                   weights: gs.Weights = gs.Weights(), max_assignments: int = 120,
+                   tracked: int = TRACKED, descent: float = DESCENT,
+                   verify_options: dict | None = None) -> GraspResult:
+  """Maximise eq. 32 (or the wrench quality) subject to eq. 33 by multi-start Adam over the object
+  pose (and assignment); with the hand, penalise collisions and verify the answer.
 
   One compiled program:
 
@@ -251,17 +331,40 @@ def optimize_grasp(maps, problem: gp.GraspProblem, *, key, starts: int = 48, ste
   4. polish: ``polish_steps`` small steps (from ``polish_rate``) from every start's best iterate,
      for the last digits at the active eq. 33 constraints.
 
+  Then, with the hand: the best ``1 + alternatives`` distinct answers (of different starts) are
+  re-evaluated with the exact wrench quality at the stored poses (:func:`ftm_jax.grasp.hold.assess_hold`)
+  and, with ``quality="wrench"``, ranked by it; with ``verify``, verified best first
+  (:func:`ftm_jax.grasp.verify.verify_grasp`) until one passes, which is returned. If none passes,
+  the result is not feasible (no pose), with the best answer's verification and the answers in
+  ``alternatives``.
+
   Args:
     maps: finger name -> :class:`~ftm_jax.maps.FtmMap` with at least ``problem.fingers``.
     problem: the :class:`~ftm_jax.grasp.problem.GraspProblem`.
     key: JAX PRNG key; the result is deterministic for a given key.
+    quality: ``"ftm"`` (eq. 32, the paper's objective) or ``"wrench"`` (the wrench quality, needs
+      the hand and surface normals).
+    hand: the :class:`~ftm_jax.hand.model.Hand` the maps were built for; None: the paper's search
+      (no collisions, no wrench quality, no verification).
+    collisions: collision penalties and checks at the stored poses (default: on with a hand).
+    verify: verify the answers and return the first that passes (default: on with a hand).
+    friction: contact friction coefficient (default ``problem.friction``).
+    edges: friction-pyramid edges of the wrench quality.
+    torque_scale: the wrench quality's torque scale L (m; default ``problem.size``).
+    tolerance: penetration allowed of any pair of links, or a link and the object (m).
+    contact_tolerance: penetration of a contacting fingertip's geoms into the object allowed beyond
+      the fingertip point's own depth in them (m).
+    clearance: room the search keeps beyond those allowances at the stored poses (a quarter of it
+      for the contacting fingertips; m; default half the voxel size).
+    alternatives: further answers kept (and verified when the best fails).
     starts: number of Adam starts (rounded up to a multiple of the number of enumerated
       assignments).
     steps: Adam steps of the ascent.
     learning_rate: initial Adam step of the ascent, in search-vector units (``POSITION_SCALE``
       metres for position, quaternion units for rotation).
     half_life: the ascent's step size halves every ``half_life`` steps.
-    candidates: poses screened for the starts (rounded up like ``starts``; at least ``starts``).
+    candidates: poses screened for the starts (rounded up like ``starts``; at least ``starts``;
+      default 12288, or :data:`WRENCH_CANDIDATES` with ``quality="wrench"``).
     rounds: 1 + the number of refinement rounds.
     refine_steps: Adam steps per refinement round.
     refine_rate: initial Adam step of the refinement rounds.
@@ -276,20 +379,35 @@ def optimize_grasp(maps, problem: gp.GraspProblem, *, key, starts: int = 48, ste
     weights: penalty weights of the score.
     max_assignments: enumerate assignments up to this many; beyond, one random assignment per
       start (a random-restart search over assignments).
+    tracked: wrench directions tracked per start (``quality="wrench"``).
+    descent: initial angle (rad) of their descent steps.
+    verify_options: keyword arguments of :func:`ftm_jax.grasp.verify.verify_grasp`.
 
   Returns:
-    A :class:`GraspResult` (``method="adam"``); ``feasible=False`` and ``pose=None`` when no start
-    reached a feasible pose. ``trace`` follows the best answer's lineage through the phases.
+    A :class:`~ftm_jax.grasp.result.GraspResult` (``method="adam"``); ``feasible=False`` and
+    ``pose=None`` when no start reached a feasible pose, or when no answer passed verification.
+    ``trace`` follows the best answer's lineage through the phases.
 
   Raises:
-    FtmError: a finger without a map, bad sizes.
+    FtmError: a finger without a map, bad sizes or settings.
   """
   _validate(problem, starts, steps)
   if rounds < 1 or elite < 1 or refine_steps < 0 or polish_steps < 0:
     raise FtmError(f"need rounds >= 1, elite >= 1, refine_steps >= 0, polish_steps >= 0; got "
                    f"{rounds}, {elite}, {refine_steps}, {polish_steps}", field="rounds")
+  if quality == "wrench" and tracked < 1:
+    raise FtmError(f"must be >= 1, got {tracked}", field="tracked")
+  collisions = hand is not None if collisions is None else bool(collisions)
+  verify = hand is not None if verify is None else bool(verify)
+  if verify and hand is None:
+    raise FtmError("verification needs the hand (optimize_grasp(..., hand=hand))", field="hand")
   t0 = time.perf_counter()
-  fields = gf.fields_for(maps, problem)
+  st = prepare(maps, problem, quality=quality, hand=hand, collisions=collisions,
+               friction=friction, edges=edges, torque_scale=torque_scale, tolerance=tolerance,
+               contact_tolerance=contact_tolerance, clearance=clearance)
+  fields = st.fields
+  if candidates is None:
+    candidates = WRENCH_CANDIDATES if quality == "wrench" else 12288
   k_assign, k_init = jax.random.split(key)
   table, enumerated = assignment_batch(k_assign, problem, starts, max_assignments)
   n_blocks = table.shape[0]
@@ -306,8 +424,10 @@ def optimize_grasp(maps, problem: gp.GraspProblem, *, key, starts: int = 48, ste
   out = _adam_program(
       k_init, fields, f(np.asarray(problem.contacts)[table]), f(problem.centre), f(problem.size),
       Schedule(f(sched.rate), jnp.asarray(sched.restart), jnp.asarray(sched.round)),
-      jnp.asarray(stop, jnp.int32), f(perturbation), per_block=per_block,
-      starts_per_block=per_start, elite=int(elite), weights=weights)
+      jnp.asarray(stop, jnp.int32), f(perturbation), st.hand_fields, f(st.normals[table]),
+      f(st.fixed), f(st.screen), f(descent), per_block=per_block, starts_per_block=per_start,
+      elite=int(elite), weights=weights, objective=st.objective,
+      tracked=int(tracked) if quality == "wrench" else 0)
   best_obj, best_z, objs, srcs, last, block = jax.device_get(out)
   info = {"starts": int(n_starts), "candidates": int(n_blocks * per_block), "steps": int(steps),
           "rounds": int(rounds), "refine_steps": int(refine_steps), "elite": int(elite),
@@ -317,7 +437,12 @@ def optimize_grasp(maps, problem: gp.GraspProblem, *, key, starts: int = 48, ste
           "polish_half_life": polish_half_life, "perturbation_voxels": perturbation,
           "assignments": "enumerated" if enumerated else "random",
           "num_assignments": int(len(np.unique(table, axis=0))), "weights": weights._asdict(),
-          "seconds": time.perf_counter() - t0}
+          "quality": quality, "collisions": collisions, "verify": verify,
+          "objective": {k: (v._asdict() if hasattr(v, "_asdict") else v)
+                        for k, v in st.objective._asdict().items()},
+          "search_seconds": time.perf_counter() - t0}
+  if quality == "wrench":
+    info.update(tracked=int(tracked), descent=descent)
   i = int(np.argmax(best_obj))
   objs, srcs = objs[:stop + 1], srcs[:stop]
   lineage = _lineage(srcs, i, stop)
@@ -325,9 +450,83 @@ def optimize_grasp(maps, problem: gp.GraspProblem, *, key, starts: int = 48, ste
   best_so_far = np.maximum.accumulate(objs.max(axis=1))
   if not best_obj[i] > 0:
     info["message"] = _infeasible_message(problem, last)
-    return _empty(trace, best_so_far, "adam", info)
-  return make_result(fields, problem, best_z[i], table[block[i]], trace=trace,
-                     best_so_far=best_so_far, method="adam", info=info)
+    info["seconds"] = time.perf_counter() - t0
+    return empty(trace, best_so_far, "adam", info, quality)
+  picks = _distinct(best_obj, best_z, block, table, 1 + max(int(alternatives), 0))
+  results = [make_result(fields, problem, best_z[s], table[block[s]], trace=trace,
+                         best_so_far=best_so_far, method="adam", info=info, quality=quality)
+             for s in picks]
+  results = [r for r in results if r.feasible]
+  return finish(results, hand, maps, problem, st, verify=verify, t0=t0, trace=trace,
+                best_so_far=best_so_far, method="adam", info=info, verify_options=verify_options)
+
+
+def _distinct(best_obj, best_z, block, table, count: int) -> list[int]:
+  """Slots of the ``count`` best feasible answers that differ (another assignment, or a pose more
+  than 1e-4 search units away)."""
+  order = [int(s) for s in np.argsort(-best_obj, kind="stable") if best_obj[s] > 0]
+  out = []
+  for s in order:
+    same = any(np.array_equal(table[block[s]], table[block[t]])
+               and np.linalg.norm(best_z[s] - best_z[t]) < 1e-4 for t in out)
+    if not same:
+      out.append(s)
+    if len(out) == count:
+      break
+  return out
+
+
+def finish(results: list, hand, maps, problem: gp.GraspProblem, st: Settings, *, verify: bool,
+           t0: float, trace, best_so_far, method: str, info: dict,
+           verify_options: dict | None) -> GraspResult:
+  """The answer from a search's candidate results (best first by the in-search objective): their
+  exact wrench quality at the stored poses (with the hand), the ranking by it (``"wrench"``), and
+  the first that passes verification (with ``verify``)."""
+  quality = st.objective.quality
+  if not results:
+    info = dict(info, message="the selected poses are not feasible on re-evaluation",
+                seconds=time.perf_counter() - t0)
+    return empty(trace, best_so_far, method, info, quality)
+  if hand is not None:
+    scored = []
+    for r in results:
+      q = {n: maps[n].stored_q(r.contacts[n]) for n in problem.fingers}
+      h = gh.assess_hold(hand, problem, r.pose, r.assignment, q, friction=st.objective.friction,
+                  edges=st.objective.edges, torque_scale=st.objective.torque_scale)
+      r = r._replace(wrench=h.quality)
+      if quality == "wrench":
+        r = r._replace(objective=h.quality)
+      scored.append(r)
+    results = scored
+    if quality == "wrench":
+      results = sorted(results, key=lambda r: -r.objective)
+      if not results[0].objective > 0:
+        info = dict(info, message="no answer has a positive wrench quality by the exact LP (the "
+                    "support-function estimate overrated them)", seconds=time.perf_counter() - t0)
+        out = empty(trace, best_so_far, method, info, quality)
+        return out._replace(alternatives=tuple(results))
+  if not verify:
+    info = dict(info, seconds=time.perf_counter() - t0)
+    return results[0]._replace(info=info, alternatives=tuple(results[1:]))
+  opts = dict(verify_options or {})
+  opts.setdefault("collision_tolerance", st.objective.tolerance)
+  opts.setdefault("contact_tolerance", st.objective.contact_tolerance)
+  opts.setdefault("friction", st.objective.friction)
+  opts.setdefault("edges", st.objective.edges)
+  opts.setdefault("torque_scale", st.objective.torque_scale)
+  checked = []
+  for rank, r in enumerate(results):
+    v = gv.verify_grasp(hand, maps, problem, r, **opts)
+    r = r._replace(verification=v)
+    checked.append(r)
+    if v.ok:
+      info = dict(info, verified_rank=rank, seconds=time.perf_counter() - t0)
+      return r._replace(info=info, alternatives=tuple(checked[:rank]) + tuple(results[rank + 1:]))
+  info = dict(info, seconds=time.perf_counter() - t0,
+              message=f"no answer passed verification ({len(checked)} tried); the best: "
+                      f"{checked[0].verification.status}")
+  out = empty(trace, best_so_far, method, info, quality)
+  return out._replace(verification=checked[0].verification, alternatives=tuple(checked))
 
 
 def _lineage(srcs: np.ndarray, final: int, stop: int) -> np.ndarray:
@@ -343,39 +542,6 @@ def _lineage(srcs: np.ndarray, final: int, stop: int) -> np.ndarray:
     out[t] = s          # the iterate evaluated at step t lives in slot s after the hand-over
     s = int(srcs[t, s])
   return out
-
-
-def make_result(fields, problem: gp.GraspProblem, z, assign, *, trace, best_so_far, method,
-                info) -> GraspResult:
-  """A feasible :class:`GraspResult` from a search vector and an assignment (re-evaluated)."""
-  dtype = fields.grid.dtype
-  c = jnp.asarray(np.asarray(problem.contacts)[np.asarray(assign)], dtype)
-  e, pts = jax.device_get(_evaluate_one(fields, c, jnp.asarray(problem.centre, dtype),
-                                        jnp.asarray(problem.size, dtype), jnp.asarray(z, dtype)))
-  if not bool(e.feasible):  # cannot happen for a kept iterate; guards the contract
-    info = dict(info, message="the selected pose is not feasible on re-evaluation")
-    return _empty(trace, best_so_far, method, info)
-  pose = gr.params_to_pose(z)
-  names = problem.fingers
-  return GraspResult(
-      feasible=True, pose=pose, assignment={n: int(a) for n, a in zip(names, assign)},
-      objective=float(e.objective), ftm={n: float(v) for n, v in zip(names, e.ftm)},
-      contacts={n: np.asarray(p, np.float64) for n, p in zip(names, np.asarray(pts))},
-      margins={n: float(v) for n, v in zip(names, e.margins)}, params=np.asarray(z, np.float64),
-      trace=np.asarray(trace), best_so_far=np.asarray(best_so_far), method=method, info=info)
-
-
-@jax.jit
-def _evaluate_one(fields, contacts, centre, size, z):
-  """Re-evaluation of a kept answer: eq. 33 > 0 exactly (the search kept it with a margin of
-  ``FEASIBLE_TOL`` times the size, far above float32 rounding)."""
-  return (gs.evaluate(fields, contacts, centre, size, z, tol=0.0),
-          gr.contact_points(z, contacts))
-
-
-def _empty(trace, best_so_far, method, info) -> GraspResult:
-  return GraspResult(False, None, None, 0.0, {}, None, {}, None, np.asarray(trace),
-                     np.asarray(best_so_far), method, info)
 
 
 def _infeasible_message(problem: gp.GraspProblem, last: gs.Evaluation) -> str:

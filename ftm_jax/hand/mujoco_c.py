@@ -100,3 +100,35 @@ def solve_ik(hand: Hand, targets: dict, start: dict, *, iterations: int = 100,
                       np.float64)
     out[n] = qn
   return out
+
+
+def jacobians_at(hand: Hand, name: str, qs) -> tuple[np.ndarray, np.ndarray]:
+  """Fingertips and translational Jacobians of one finger at many configurations, MuJoCo C API.
+
+  Args:
+    hand: the hand.
+    name: the finger.
+    qs: (B, m) configurations (the other joints at ``hand.qpos0``).
+
+  Returns:
+    ``(tips (B, 3), jacs (B, 3, m))`` in the hand frame, float64.
+  """
+  qs = np.asarray(qs, np.float64)
+  m = hand.mj_model
+  f = hand.finger(name)
+  d = mujoco.MjData(m)
+  d.qpos[:] = hand.qpos0
+  rot, org = np.asarray(hand.frame_rotation), np.asarray(hand.frame_origin)
+  adr, dof = f.qpos_adr, np.asarray(f.dof_adr)
+  tips = np.empty((qs.shape[0], 3))
+  jacs = np.empty((qs.shape[0], 3, len(dof)))
+  jacp = np.zeros((3, m.nv))
+  for i, qi in enumerate(qs):
+    d.qpos[adr] = qi
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    x = d.xpos[f.tip_body] + d.xmat[f.tip_body].reshape(3, 3) @ f.tip_offset
+    mujoco.mj_jac(m, d, jacp, None, x, f.tip_body)
+    tips[i] = rot.T @ (x - org)
+    jacs[i] = rot.T @ jacp[:, dof]
+  return tips, jacs

@@ -16,7 +16,7 @@ import mujoco
 
 from ftm_jax.errors import FtmError
 from ftm_jax.grasp import problem as gp
-from ftm_jax.grasp.search import GraspResult
+from ftm_jax.grasp.result import GraspResult
 from ftm_jax.hand.model import Hand
 from ftm_jax.hand.mujoco_c import mj_data_at
 
