@@ -48,6 +48,7 @@ class Hold(NamedTuple):
     forces: (6, c, 3) contact forces (N) at each largest resisted force.
     points: (c, 3) contact points (hand frame, m), in ``problem.fingers`` order.
     normals: (c, 3) inward unit normals (hand frame).
+    centre: (3,) the object's centre (of mass) the wrenches are taken about (hand frame, m).
     torque_scale: L (m).
     friction: mu.
     edges: pyramid edges k.
@@ -60,6 +61,7 @@ class Hold(NamedTuple):
   forces: np.ndarray
   points: np.ndarray
   normals: np.ndarray
+  centre: np.ndarray
   torque_scale: float
   friction: float
   edges: int
@@ -141,4 +143,4 @@ def assess_hold(hand: Hand, problem: gp.GraspProblem, pose: gr.ObjectPose, assig
   return Hold(quality=float(qual.radius), converged=bool(qual.converged), resisted=resisted,
               weight=weight, holds_weight=bool(np.all(res.resisted) and np.all(resisted >= weight)),
               forces=np.asarray(res.forces, np.float64), points=pts, normals=nrm,
-              torque_scale=scale, friction=mu, edges=int(edges))
+              centre=pose.centre(problem), torque_scale=scale, friction=mu, edges=int(edges))

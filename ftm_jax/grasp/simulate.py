@@ -7,10 +7,16 @@ For each of the six directions ``d`` (+x, +y, +z, -x, -y, -z of the hand frame):
    ``mu``) starts with the fingers at the verified configuration ``q*`` (the IK solution), the
    object at the grasp's pose, at rest, gravity ``9.81 d``;
 2. the planned contact forces for a load ``L`` along d (force at the centre of mass, N) are
-   ``f(L) = min(1, L / s) f*``, where ``s`` and ``f*`` are the largest load the grasp resists along d
-   and its contact forces, from the wrench LP at ``q*`` (:func:`ftm_jax.grasp.wrench.resistance`):
-   scaled down they stay in every friction cone and force polytope (both contain 0) and still
-   balance ``L``;
+
+       f_i(L) = min(1, L / s_d) f*_i + g a_i n_i,
+
+   where ``s_d`` and ``f*`` are the largest load the grasp resists along d and its contact forces,
+   from the wrench LP at ``q*`` (:func:`ftm_jax.grasp.wrench.resistance`): scaled down they stay in
+   every friction cone and force polytope (both contain 0) and balance L. The second term is a
+   squeeze along the inward normals ``n_i``: ``a = argmin {|sum_i G_i n_i a_i| : a >= 0, max a = 1}``
+   (non-negative least squares), the normal forces that come nearest to no net wrench (exactly none
+   for a sphere's or an opposition grasp's contacts), ``g = grip`` newtons at the most loaded
+   contact. Adding a normal force keeps a force in its friction cone;
 3. every ``control_every`` steps each grasping finger commands
    ``tau = J(q)^T f_i(L) + Kp (q* - q) - Kd dq`` (feed-forward contact force plus a stiffness that
    holds the pose) and realises it with tendon forces within their limits,
@@ -18,8 +24,11 @@ For each of the six directions ``d`` (+x, +y, +z, -x, -y, -z of the hand frame):
    finger torque comes from admissible tendon forces. The fingers' own weight is compensated
    (``gravcomp``, the paper's gravity-free fingers); the fingers that do not grasp are held at the
    reference configuration by joint stiffness;
-4. gravity alone for ``hold_time`` seconds: the grasp *holds* along d when the object's centre stays
-   within ``position_tolerance`` of where it started and its orientation within
+4. for ``settle_time`` the object is pinned where the grasp puts it while the fingers press on it
+   (the verified pose lets a fingertip penetrate the object by up to the contact tolerance, which
+   MuJoCo's soft contacts would otherwise resolve as a kick); then it is released, and gravity acts
+   alone for ``hold_time`` seconds: the grasp *holds* along d when the object's centre stays
+   within ``position_tolerance`` of where it was released and its orientation within
    ``rotation_tolerance``;
 5. then a force along d on the object grows at ``ramp_rate`` N/s (the planned forces follow the
    load ``m g + F``) until the object leaves the same tolerances or ``ramp_time`` ends: the largest
@@ -43,7 +52,7 @@ from typing import NamedTuple
 
 import mujoco
 import numpy as np
-from scipy.optimize import lsq_linear
+from scipy.optimize import lsq_linear, nnls
 
 from ftm_jax.grasp import hold as gh
 from ftm_jax.grasp import problem as gp
@@ -107,7 +116,8 @@ def simulate_grasp(hand: Hand, problem: gp.GraspProblem, result, q: dict, *,
                    timestep: float = 1e-3, control_every: int = 4,
                    position_tolerance: float = 3e-3, rotation_tolerance: float = 0.0873,
                    stiffness: float = 2.0, damping: float = 0.02,
-                   other_stiffness: float = 5.0) -> Simulation:
+                   other_stiffness: float = 5.0, grip: float = 2.0,
+                   settle_time: float = 0.2) -> Simulation:
   """Hold the grasp in MuJoCo under gravity in six directions, then under a growing disturbance
   (module docstring).
 
@@ -130,6 +140,8 @@ def simulate_grasp(hand: Hand, problem: gp.GraspProblem, result, q: dict, *,
     stiffness: joint stiffness holding the fingers' pose (N m / rad).
     damping: joint damping (N m s / rad).
     other_stiffness: stiffness holding the non-grasping joints at the reference (N m / rad).
+    grip: the squeeze's normal force at the most loaded contact (N).
+    settle_time: seconds the object is pinned while the fingers press on it, before release.
 
   Returns:
     A :class:`Simulation`.
@@ -156,6 +168,8 @@ def simulate_grasp(hand: Hand, problem: gp.GraspProblem, result, q: dict, *,
   other_adr = [int(base.jnt_qposadr[j]) for j in range(hand.mj_model.njnt)
                if int(base.jnt_bodyid[j]) not in moving]
   m = _copy_model(base, hand, timestep)
+  squeeze = grip * _squeeze(plan)
+  steps_settle = int(round(settle_time / timestep))
   steps_hold = int(round(hold_time / timestep))
   steps_ramp = int(round(ramp_time / timestep))
   out = []
@@ -165,18 +179,17 @@ def simulate_grasp(hand: Hand, problem: gp.GraspProblem, result, q: dict, *,
     d_hand[k % 3] = 1.0 if k < 3 else -1.0
     m.opt.gravity[:] = gw.GRAVITY * (rot_hand @ d_hand)
     data = gsc.place(scene._replace(model=m), hand, problem, result.pose, q)
-    x0 = data.qpos[scene.qpos_adr:scene.qpos_adr + 3].copy()
-    r0 = data.qpos[scene.qpos_adr + 3:scene.qpos_adr + 7].copy()
+    pinned = data.qpos[scene.qpos_adr:scene.qpos_adr + 7].copy()
     f_star = np.asarray(plan.forces[k], np.float64)                         # (c, 3) at planned[k]
     s_max = float(planned[k])
     worst_x = worst_r = 0.0
     held, slipped_at, disturbance = True, None, 0.0
-    for step in range(steps_hold + steps_ramp):
+    for step in range(-steps_settle, steps_hold + steps_ramp):
       t = step * timestep
       extra = rate * max(t - hold_time, 0.0)
       if step % control_every == 0:
         load = weight + extra
-        scale = min(1.0, load / s_max) if s_max > 0 else 0.0
+        plan_f = (min(1.0, load / s_max) * f_star if s_max > 0 else np.zeros_like(f_star)) + squeeze
         mujoco.mj_kinematics(m, data)
         mujoco.mj_comPos(m, data)
         data.qfrc_applied[:] = 0.0
@@ -185,7 +198,7 @@ def simulate_grasp(hand: Hand, problem: gp.GraspProblem, result, q: dict, *,
           x = data.xpos[body] + data.xmat[body].reshape(3, 3) @ off
           mujoco.mj_jac(m, data, jacp, None, x, body)
           jac_w = jacp[:, dofs[n]]
-          f_world = rot_hand @ (scale * f_star[i])
+          f_world = rot_hand @ plan_f[i]
           tau = (jac_w.T @ f_world + stiffness * (q[n] - data.qpos[adrs[n]])
                  - damping * data.qvel[dofs[n]])
           s = specs[n]
@@ -200,6 +213,13 @@ def simulate_grasp(hand: Hand, problem: gp.GraspProblem, result, q: dict, *,
                                            - damping * data.qvel[other_dofs])
       data.xfrc_applied[scene.body, :3] = extra * (rot_hand @ d_hand)
       mujoco.mj_step(m, data)
+      if step < 0:  # settling: the object stays pinned
+        data.qpos[scene.qpos_adr:scene.qpos_adr + 7] = pinned
+        data.qvel[scene.dof_adr:scene.dof_adr + 6] = 0.0
+        continue
+      if step == 0:
+        x0 = data.qpos[scene.qpos_adr:scene.qpos_adr + 3].copy()
+        r0 = data.qpos[scene.qpos_adr + 3:scene.qpos_adr + 7].copy()
       dx = float(np.linalg.norm(data.qpos[scene.qpos_adr:scene.qpos_adr + 3] - x0))
       dr = _rotation_angle(r0, data.qpos[scene.qpos_adr + 3:scene.qpos_adr + 7])
       bad = dx > position_tolerance or dr > rotation_tolerance or not np.isfinite(dx)
@@ -222,9 +242,25 @@ def simulate_grasp(hand: Hand, problem: gp.GraspProblem, result, q: dict, *,
               "position_tolerance_m": position_tolerance,
               "rotation_tolerance_rad": rotation_tolerance, "stiffness": stiffness,
               "damping": damping, "other_stiffness": other_stiffness,
-              "mass_kg": problem.mass, "friction": problem.friction, "edges": int(edges)}
+              "mass_kg": problem.mass, "friction": problem.friction, "edges": int(edges),
+              "grip_n": grip, "settle_time_s": settle_time}
   return Simulation(all_held, tuple(out), float(min(r.disturbance for r in out)), status,
                     settings, time.process_time() - t_start)
+
+
+def _squeeze(plan) -> np.ndarray:
+  """(c, 3) unit-scaled squeeze forces ``a_i n_i`` (``max a = 1``), ``a >= 0`` minimising the net
+  wrench ``|sum_i G_i n_i a_i|`` (non-negative least squares with the sum of a fixed to 1)."""
+  pts, nrm, L = plan.points, plan.normals, plan.torque_scale
+  centre = np.mean(pts, axis=0) if plan.centre is None else plan.centre
+  cols = [np.concatenate([n, np.cross(p - centre, n) / L]) for p, n in zip(pts, nrm)]
+  a_mat = np.stack(cols, axis=1)                                            # (6, c)
+  big = 1e3 * max(float(np.abs(a_mat).max()), 1.0)
+  a_aug = np.vstack([a_mat, big * np.ones((1, a_mat.shape[1]))])
+  b_aug = np.concatenate([np.zeros(6), [big]])
+  a = nnls(a_aug, b_aug)[0]
+  a = a / max(float(a.max()), 1e-12)
+  return a[:, None] * nrm
 
 
 def _copy_model(base: mujoco.MjModel, hand: Hand, timestep: float) -> mujoco.MjModel:
