@@ -97,9 +97,11 @@ GRAVITY = 9.81
 
 
 def default_tol(dtype) -> float:
-  """LP tolerance of the wrench LPs: 1e-12 in float64 (1e-10, the solver's default, leaves ~1e-8
-  relative error on ray lengths whose cap is far above them), the solver's 1e-4 in float32."""
-  return 1e-12 if jnp.finfo(dtype).bits >= 64 else lpm.default_tol(dtype)
+  """LP tolerance of the wrench LPs: 1e-13 in float64 (the solver's default 1e-10 leaves ~1e-8
+  relative error on ray lengths whose cap is far above them, 1e-12 still up to 3e-9 on some
+  grasps; 1e-13 reaches 1e-9 against HiGHS, tests/grasp/test_wrench.py; 1e-15 no longer
+  converges), the solver's 1e-4 in float32."""
+  return 1e-13 if jnp.finfo(dtype).bits >= 64 else lpm.default_tol(dtype)
 
 
 class FingertipPolytope(NamedTuple):
