@@ -7,7 +7,7 @@ reuses these (the unsatisfiable problem has the same shapes, so it reuses the co
 
 import jax
 import pytest
-from grasp_setup import PSO, SEARCH
+from grasp_setup import PSO, SEARCH, SMALL
 
 
 @pytest.fixture(scope="session")
@@ -32,3 +32,10 @@ def pso(small_maps, sphere):
 def verification(shadow, small_maps, sphere, grasp):
   from ftm_jax.grasp import verify_grasp
   return verify_grasp(shadow, small_maps, sphere, grasp)
+
+
+@pytest.fixture(scope="session")
+def verified(shadow, small_maps, sphere):
+  """The verified search (with the hand: collision penalties, answers verified) on the sphere."""
+  from ftm_jax.grasp import optimize_grasp
+  return optimize_grasp(small_maps, sphere, key=jax.random.key(0), hand=shadow, **SMALL)

@@ -6,6 +6,9 @@ import numpy as np
 #: The search budgets the tests use (the functions' defaults).
 SEARCH = dict()
 PSO = dict()
+#: The verified search's budget (``optimize_grasp(..., hand=hand)``), here and in the command-line
+#: test (``--starts 6 --steps 20``: the same compiled program).
+SMALL = dict(starts=6, steps=20)
 
 
 def check_answer(result, maps, problem):
