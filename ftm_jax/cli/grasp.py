@@ -35,6 +35,8 @@ from ftm_jax.errors import FtmError
 OBJECTS = ("sphere", "box", "cylinder")
 #: Default radius (m) of the objects that have one.
 RADIUS = {"sphere": 0.025, "cylinder": 0.02}
+#: Radii beyond this (m) are refused before the problem is made (float64 overflows near 1e30).
+MAX_RADIUS = 10.0
 #: Exit status when the best grasp fails verification (and --report-anyway is not given).
 EXIT_REJECTED = 1
 #: Voxel edge (m) of the maps built when neither ``--maps`` nor ``--voxel-size`` is given.
@@ -271,6 +273,10 @@ def _problem(args, names):
                      field="--radius")
     return gp.box_problem(fingers=tuple(names))
   radius = RADIUS[args.object] if args.radius is None else args.radius
+  if radius > MAX_RADIUS:  # the reach check below would say no; here the surface check overflows
+    raise FtmError(f"a {args.object} of radius {radius:g} m is far wider than any fingertips can "
+                   f"span (radii up to {MAX_RADIUS:g} m are checked against the hand's reach)",
+                   field="--radius")
   if args.object == "sphere":
     return gp.sphere_problem(radius, tuple(names))
   return gp.cylinder_problem(radius, fingers=tuple(names))
