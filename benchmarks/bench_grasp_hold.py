@@ -90,6 +90,32 @@ def run(args) -> dict:
       "swarm": lambda p, k: standard_swarm(maps, p, key=k, hand=hand,
                                            iterations=args.swarm_iterations),
   }
+  # time to best first (the headline), eq. 32 alone (no hand), sphere
+  prob = problems["sphere"]
+  grad = lambda k: optimize_grasp(maps, prob, key=k)
+  swarm = lambda k: standard_swarm(maps, prob, key=k, iterations=args.swarm_iterations)
+  grad(jax.random.key(99))
+  swarm(jax.random.key(99))
+  ttb = []
+  for seed in range(args.ttb_seeds):
+    k = jax.random.key(seed)
+    t0 = time.perf_counter()
+    s = swarm(k)
+    t_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    g = grad(k)
+    t_g = time.perf_counter() - t0
+    p = float(np.max(s.best_so_far))
+    t_swarm = _reach_time(s.best_so_far, p, t_s)
+    t_grad = _reach_time(g.best_so_far, p, t_g)
+    ttb.append({"seed": seed, "swarm_best": p, "swarm_s": t_s, "swarm_time_to_best_s": t_swarm,
+                "gradient_best": float(np.max(g.best_so_far)), "gradient_s": t_g,
+                "gradient_time_to_swarm_best_s": t_grad,
+                "ratio": None if t_grad is None or not t_swarm else t_grad / t_swarm})
+    print(f"time to best seed {seed}: swarm {p:.5g} in {t_swarm:.3g} s (run {t_s:.2f} s), "
+          f"gradient best {ttb[-1]['gradient_best']:.5g}, reaches swarm's in "
+          f"{t_grad if t_grad is None else round(t_grad, 3)} s -> ratio {ttb[-1]['ratio']}",
+          flush=True)
   runs = []
   for obj, prob in problems.items():
     for meth, fn in methods.items():
@@ -103,12 +129,8 @@ def run(args) -> dict:
                  "status": None if best is None or best.verification is None
                  else best.verification.status}
         if best is not None and best.pose is not None:
-          o = res.info["objective"]
-          t1 = time.perf_counter()
-          v = verify_grasp(hand, maps, prob, best, simulate=True,
-                           collision_tolerance=o["tolerance"],
-                           contact_tolerance=o["contact_tolerance"], friction=o["friction"],
-                           edges=o["edges"], torque_scale=o["torque_scale"])
+          t1 = time.perf_counter()  # the searches' defaults: the same tolerances and wrench LP
+          v = verify_grasp(hand, maps, prob, best, simulate=True)
           sim = v.simulation
           entry.update(
               simulate_s=time.perf_counter() - t1, held=bool(sim.held),
@@ -122,6 +144,7 @@ def run(args) -> dict:
         else:
           entry.update(held=False, largest_disturbance_n=0.0, no_pose=True)
         runs.append(entry)
+        common.write_result(NAME + "-partial", "cpu", "f32", {"runs": runs, "time_to_best": ttb})
         print(f"{obj:8s} {meth:6s} seed {seed}: verified {entry['verified']}, held "
               f"{entry['held']}, disturbance {entry['largest_disturbance_n']:.3g} N, "
               f"eq32 {entry.get('eq32_map', 0):.4g}, wrench {entry.get('wrench_ik_n') or 0:.4g} N, "
@@ -160,32 +183,6 @@ def run(args) -> dict:
                          "wrench_answer": {"eq32_map": b["eq32_map"], "wrench_ik_n": b["wrench_ik_n"],
                                            "held": b["held"]}})
 
-  # time to best, eq. 32 alone (no hand), sphere
-  prob = problems["sphere"]
-  grad = lambda k: optimize_grasp(maps, prob, key=k)
-  swarm = lambda k: standard_swarm(maps, prob, key=k, iterations=args.swarm_iterations)
-  grad(jax.random.key(99))
-  swarm(jax.random.key(99))
-  ttb = []
-  for seed in range(args.ttb_seeds):
-    k = jax.random.key(seed)
-    t0 = time.perf_counter()
-    s = swarm(k)
-    t_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    g = grad(k)
-    t_g = time.perf_counter() - t0
-    p = float(np.max(s.best_so_far))
-    t_swarm = _reach_time(s.best_so_far, p, t_s)
-    t_grad = _reach_time(g.best_so_far, p, t_g)
-    ttb.append({"seed": seed, "swarm_best": p, "swarm_s": t_s, "swarm_time_to_best_s": t_swarm,
-                "gradient_best": float(np.max(g.best_so_far)), "gradient_s": t_g,
-                "gradient_time_to_swarm_best_s": t_grad,
-                "ratio": None if t_grad is None or not t_swarm else t_grad / t_swarm})
-    print(f"time to best seed {seed}: swarm {p:.5g} in {t_swarm:.3g} s (run {t_s:.2f} s), "
-          f"gradient best {ttb[-1]['gradient_best']:.5g}, reaches swarm's in "
-          f"{t_grad if t_grad is None else round(t_grad, 3)} s -> ratio {ttb[-1]['ratio']}",
-          flush=True)
   ratios = [t["ratio"] for t in ttb if t["ratio"] is not None]
   headline = {
       "time_to_best_ratio_median": statistics.median(ratios) if ratios else None,

@@ -135,5 +135,7 @@ def grasp_figure(hand: Hand, maps: dict, problem: gp.GraspProblem, result: Grasp
   for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), mid):
     setter(c - half, c + half)
   ax.legend(loc="upper left")
-  ax.set_title(title or f"{problem.name}: eq. 32 = {result.objective:.4g} ({result.method})")
+  what = ("eq. 32" if getattr(result, "quality", "ftm") == "ftm"
+          else "wrench quality (N)")
+  ax.set_title(title or f"{problem.name}: {what} = {result.objective:.4g} ({result.method})")
   return save_png(fig, path, dpi=120, bbox_inches="tight")
