@@ -73,6 +73,19 @@ def _reach_time(best_so_far, target, seconds, rel=1e-6):
   return float(seconds * (hit[0] + 1) / len(b))
 
 
+def _ratio_headline(ttb: list) -> dict:
+  """Median over seeds of the time-to-best ratio, a seed whose gradient search never reached the
+  swarm's best counting as an infinite ratio (None in JSON when the median is one of those)."""
+  ratios = [t["ratio"] if t["ratio"] is not None else float("inf") for t in ttb]
+  med = statistics.median(ratios) if ratios else None
+  reached = [t["ratio"] for t in ttb if t["ratio"] is not None]
+  return {"time_to_best_ratio_median": med if med is None or med != float("inf") else None,
+          "time_to_best_ratio_median_note": "a seed whose gradient search never reached the "
+          "swarm's best counts as infinite; None: the median is such a seed",
+          "time_to_best_reached": f"{len(reached)} of {len(ttb)} seeds",
+          "time_to_best_ratio_of_reached_seeds": reached}
+
+
 def run(args) -> dict:
   import jax
   import numpy as np
@@ -183,10 +196,7 @@ def run(args) -> dict:
                          "wrench_answer": {"eq32_map": b["eq32_map"], "wrench_ik_n": b["wrench_ik_n"],
                                            "held": b["held"]}})
 
-  ratios = [t["ratio"] for t in ttb if t["ratio"] is not None]
-  headline = {
-      "time_to_best_ratio_median": statistics.median(ratios) if ratios else None,
-      "time_to_best_reached": f"{len(ratios)} of {len(ttb)} seeds",
+  headline = {**_ratio_headline(ttb),
       **{f"{k}_{f}": v[f] for k, v in summary.items() if k.startswith("all/")
          for f in ("verified_fraction", "held_fraction")}}
   return {"maps": maps_src, "maps_built_s": built_s, "settings": vars(args), "runs": runs,
