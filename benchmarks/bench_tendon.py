@@ -1,0 +1,162 @@
+"""Maps of MJCF tendon hands: C(q) from the tendons' paths against the same hand with C frozen.
+
+Cases (each in a fresh subprocess, which also gives its peak memory), whole hand at 2 mm (one
+candidate is one configuration of every finger: the MJX pass, tendons included, is shared by them):
+
+* ``ftm_jax/map C(q) <hand>``: ``build_map`` of a hand driven by its own MJCF tendons and actuators
+  (``coupling = "mjcf"``): every candidate also runs MJX's tendon step (lengths, ``ten_J``) and,
+  with springs, the passive forces; C(q) = -ten_J^T and the spring bias enter the metrics per
+  candidate, in the finger's independent coordinates.
+* ``frozen C <hand>`` (the baseline of the row above): the same hand, spec, inputs and limits with
+  C frozen at each finger's reference configuration (the spec's ``coupling``) and no springs, i.e.
+  the paper's constant-C idealisation: no tendon step. Same candidates, chunk, voxel size and seed,
+  measured in the same run.
+
+Hands: the Menagerie Shadow Hand driven by its MJCF (``assets/examples/menagerie_shadow_mjcf.toml``;
+its J1/J2 tendons are fixed tendons, so C(q) is constant and both maps must be equal: checked) and the
+Tetheria Aero Hand (``assets/examples/tetheria_aero_hand.toml``: spatial tendons wrapping cylinders
+with side sites, tendon springs, equality-coupled joints).
+
+Throughput is finger-candidates per second of the compiled map program (``run_seconds``), median over
+the repeats after a first (compiling) call.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from benchmarks import common
+
+NAME = "tendon"
+MODULE = "benchmarks.bench_tendon"
+
+SPECS = {"menagerie": "assets/examples/menagerie_shadow_mjcf.toml",
+         "aero": "assets/examples/tetheria_aero_hand.toml"}
+
+FULL = dict(voxel_size=0.002, candidates=1 << 18, chunk=1 << 14, repeats=3,
+            fingers=["index", "middle", "ring", "little", "thumb"])
+QUICK = dict(voxel_size=0.004, candidates=1 << 12, chunk=1 << 12, repeats=1, fingers=["index"])
+
+
+def _map_case(case: dict) -> dict:
+  import jax
+  from ftm_jax.hand.model import load_hand
+  from ftm_jax.maps import build_map
+
+  hand = load_hand(str(common.ROOT / SPECS[case["spec"]]))
+  if case["frozen"]:
+    hand = frozen(hand)
+  fingers = [f for f in case["fingers"] if f in hand.fingers]
+  kw = dict(voxel_size=case["voxel_size"], candidates=case["candidates"],
+            chunk_size=case["chunk"], key=jax.random.key(case["seed"]))
+  t0 = time.perf_counter()
+  first = build_map(hand, fingers, **kw)
+  first_wall = time.perf_counter() - t0
+  runs, walls = [], []
+  for _ in range(case["repeats"]):
+    t = time.perf_counter()
+    maps = build_map(hand, fingers, **kw)
+    walls.append(time.perf_counter() - t)
+    runs.append(next(iter(maps.values())).metadata["run_seconds"])
+  memory = common.memory_snapshot()
+  meta = next(iter(first.values())).metadata
+  evaluated = int(meta["evaluated"]) * len(maps)
+  med = float(np.median(runs))
+  per_finger = {n: {"reachable_voxels": int(m.num_reachable), "ftm_max": float(np.max(m.ftm)),
+                    "fi_max": float(np.max(m.fi)), "ftm_sum": float(np.sum(m.ftm, dtype=np.float64)),
+                    "actuation": hand.finger(n).spec.actuation}
+                for n, m in maps.items()}
+  return {"fingers": fingers, "items": evaluated, "repeats": len(runs),
+          "time_s": {"min": min(runs), "median": med, "max": max(runs), "all": runs},
+          "wall_s": {"median": float(np.median(walls)), "all": walls},
+          "first_call_s": first_wall, "compile_s": meta["compile_seconds"],
+          "throughput_items_per_s": evaluated / med,
+          "throughput_best_items_per_s": evaluated / min(runs),
+          "time_per_item_s": med / evaluated, "per_finger": per_finger,
+          "dtype": meta["dtype"], "_memory": memory}
+
+
+def frozen(hand):
+  """``hand`` with every finger's C frozen at its reference configuration and no springs."""
+  import dataclasses
+  fingers = {n: dataclasses.replace(f, chain=dataclasses.replace(f.chain, inputs=None,
+                                                                   passive=False))
+             for n, f in hand.fingers.items()}
+  return dataclasses.replace(hand, fingers=fingers)
+
+
+def label(case: dict) -> str:
+  return ("frozen C " if case["frozen"] else "ftm_jax/map C(q) ") + case["spec"]
+
+
+def run_case(case: dict) -> dict:
+  return common.dispatch(case, {"map": _map_case})
+
+
+def add_arguments(p) -> None:
+  p.add_argument("--candidates", type=int, default=None, help="candidates per finger (2^18)")
+  p.add_argument("--voxel-size", dest="voxel_size", type=float, default=None, help="metres (0.002)")
+  p.add_argument("--chunk", type=int, default=None, help="candidates per chunk (2^14)")
+
+
+def _entry(r: dict) -> dict:
+  c = r["case"]
+  e = {"name": label(c), "label": c.get("label"), "n": c["candidates"],
+       "spec": SPECS[c["spec"]], "fingers": c["fingers"], "voxel_size": c["voxel_size"],
+       "chunk": c["chunk"]}
+  if "error" in r:
+    e["error"] = r["error"]
+    return e
+  common.copy_fields(e, r, common.TIMING_FIELDS + ("per_finger", "wall_s", "dtype")
+                     + common.WORKER_FIELDS)
+  e["fingers"] = r["fingers"]
+  e.update(common.peak_memory_fields(r))
+  e["items_unit"] = "finger candidates (configuration -> kinematics, metrics, voxel selection)"
+  return e
+
+
+def main(args) -> list:
+  p = common.plan(args, FULL, QUICK, ("candidates", "voxel_size", "chunk", "repeats"))
+  p["seed"] = args.seed
+  started, load0 = common.utc_now(), common.load_average()
+  print(f"[tendon] plan: {p}", flush=True)
+  base = dict(kind="map", voxel_size=p["voxel_size"], candidates=p["candidates"], chunk=p["chunk"],
+              repeats=p["repeats"], seed=p["seed"], fingers=p["fingers"])
+  cases = [dict(base, spec=h, frozen=fz, label=label(dict(spec=h, frozen=fz)))
+           for h in SPECS for fz in (True, False)]
+  results = common.run_cases(MODULE, cases, x64=False, isolate=not args.quick, timeout_s=3000)
+  device = common.device_tag(args, results)
+  entries = [_entry(r) for r in results]
+  by = {e["name"]: e for e in entries}
+  timed, baselines, comparisons, headline = [], [], [], {}
+  for h in SPECS:
+    e, b = by[label(dict(spec=h, frozen=False))], by[label(dict(spec=h, frozen=True))]
+    timed.append(e)
+    baselines.append(b)
+    if e.get("throughput_items_per_s") and b.get("throughput_items_per_s"):
+      comparisons.append(common.compare(e, b))
+      headline[f"{h}_cq_finger_candidates_per_s"] = e["throughput_items_per_s"]
+      headline[f"{h}_frozen_c_finger_candidates_per_s"] = b["throughput_items_per_s"]
+      headline[f"{h}_slowdown"] = b["throughput_items_per_s"] / e["throughput_items_per_s"]
+      if h == "menagerie":  # fixed tendons: C(q) is constant, so the two maps must be equal
+        headline["menagerie_maps_equal"] = all(
+            e["per_finger"][n]["reachable_voxels"] == b["per_finger"][n]["reachable_voxels"]
+            and abs(e["per_finger"][n]["ftm_sum"] - b["per_finger"][n]["ftm_sum"])
+            <= 1e-5 * max(abs(b["per_finger"][n]["ftm_sum"]), 1.0) for n in e["per_finger"])
+  payload = common.header(NAME, args, results, started, load0)
+  payload.update({
+      "sizes": p,
+      "workload": {"items": "one finger candidate: sampled configuration, MJX kinematics (+ tendon "
+                            "step and C(q) for coupling='mjcf'), FI/DMI/JLI, voxel selection",
+                   "note": "each hand's frozen-C case is the same hand with C fixed at the "
+                           "reference configuration and no springs (no tendon step)"},
+      "baselines_dtype": "f32",
+      "cases": timed + baselines,
+      "comparisons": comparisons,
+      "comparison_note": "ratio = C(q) map throughput over the frozen-C map's of the same hand, "
+                         "fingers, candidates and seed, measured in this run (ratio < 1: slower)",
+      "headline": headline,
+  })
+  return [common.write_and_report(NAME, device, "f32", payload, "finger-candidates/s", 28)]
