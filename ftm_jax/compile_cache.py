@@ -1,7 +1,7 @@
 """JAX's persistent compilation cache for ftm_jax's programs: compile once, reuse in later processes.
 
-The map, pose, grasp and design programs take seconds to tens of seconds to compile, and every new
-process (each CLI call) would compile them again. With the cache on, XLA's compiled executables are
+The map, pose, grasp and design programs take long to compile, and every new process (each CLI call)
+would compile them again. With the cache on, XLA's compiled executables are
 written to a directory and a later process with the same program, JAX version and device loads them
 instead of compiling.
 
@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+
+import jax
 
 #: Environment variable: the cache directory, or off / 0 / none to disable it.
 ENV = "FTM_JAX_COMPILE_CACHE"
@@ -55,7 +57,6 @@ def enable(path: str | os.PathLike | None = None) -> Path | None:
     target.mkdir(parents=True, exist_ok=True)
   except OSError:
     return None
-  import jax
   jax.config.update("jax_compilation_cache_dir", str(target))
   jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS)
   jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

@@ -30,7 +30,6 @@ from __future__ import annotations
 import sys
 import warnings
 
-from ftm_jax import compile_cache
 from ftm_jax.cli import compare, grasp, pose
 from ftm_jax.cli import init as init_command
 from ftm_jax.cli import inspect as inspect_command
@@ -87,8 +86,8 @@ def main(argv=None) -> int:
     argv: the arguments after the program name.
 
   Returns:
-    The exit status: 0, 2 for bad input (one ``error:`` line on stderr), 130 after Ctrl-C (one
-    ``interrupted`` line).
+    The exit status: 0, 1 when ``grasp``'s best grasp fails verification, 2 for bad input (one
+    ``error:`` line on stderr), 130 after Ctrl-C (one ``interrupted`` line).
   """
   parser = build_parser()
   try:
@@ -101,6 +100,7 @@ def main(argv=None) -> int:
   try:
     with warnings.catch_warnings():
       warnings.showwarning = _warning_line
+      from ftm_jax import compile_cache  # imports JAX: not for --help
       compile_cache.enable()
       return args.func(args)
   except FtmError as e:

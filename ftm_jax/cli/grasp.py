@@ -35,7 +35,8 @@ from ftm_jax.errors import FtmError
 OBJECTS = ("sphere", "box", "cylinder")
 #: Default radius (m) of the objects that have one.
 RADIUS = {"sphere": 0.025, "cylinder": 0.02}
-#: Radii beyond this (m) are refused before the problem is made (float64 overflows near 1e30).
+#: Radii beyond this (m) are refused before the problem is made (the float32 surface check gives inf
+#: near 1e30).
 MAX_RADIUS = 10.0
 #: Exit status when the best grasp fails verification (and --report-anyway is not given).
 EXIT_REJECTED = 1
@@ -169,7 +170,6 @@ def run(args) -> int:
   Returns:
     The exit status.
   """
-  from ftm_jax.grasp import problem as gp
   from ftm_jax.grasp.search import optimize_grasp
   from ftm_jax.hand.model import load_hand
 
@@ -178,6 +178,8 @@ def run(args) -> int:
   if not names:
     raise FtmError("no finger given", field="--fingers")
   names = common.check_fingers(hand, names, "--fingers")
+  from ftm_jax.grasp.hold import check_fingers
+  check_fingers(hand, names)
   problem = _problem(args, names)
   _check_reach(hand, problem, names, args.radius or problem.size)
   _check_search(optimize_grasp, args.starts, args.steps)
@@ -232,7 +234,8 @@ def run(args) -> int:
     if built:
       for n, m in maps.items():
         m.save(staged.stage(f"maps/{n}.npz"), overwrite=True)
-    summary = {"hand": hand.name, "object": args.object, "radius_m": args.radius,
+    summary = {"hand": hand.name, "object": args.object,
+               "radius_m": args.radius if args.radius is not None else RADIUS.get(args.object),
                "fingers": names, "voxel_size_m": voxel, "seed": args.seed,
                "maps": str(args.maps) if args.maps else str(out / "maps"),
                "contacts_object_frame_m": np.asarray(problem.contacts).tolist(),

@@ -32,6 +32,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.spatial import ConvexHull
 
 from ftm_jax.geometry import linalg
 from ftm_jax.geometry import lp as lpm
@@ -368,7 +369,6 @@ def covering_angle(directions) -> float:
   p = np.asarray(directions, np.float64)
   p = p / np.linalg.norm(p, axis=1, keepdims=True)
   if p.shape[1] != 3:
-    from scipy.spatial import ConvexHull  # third-party, loaded only for d != 3
     eq = ConvexHull(p).equations  # a.x + c <= 0 inside, |a| = 1: the facet's offset is -c
     return float(np.arccos(np.clip(-eq[:, -1], -1.0, 1.0)).max())
   k = p.shape[0]

@@ -52,7 +52,7 @@ class Penetration(NamedTuple):
     object: (n_f, K) each grasping finger's links into the object.
     static_object: (S,) each static link into the object.
     fingers: (n_f, n_f, K, K) links of finger i against links of finger j (upper triangle i < j;
-      0 elsewhere).
+      the other entries are filled by the caller, e.g. -1 in :mod:`ftm_jax.grasp.score`).
     static: (n_f, K, S) finger links against static links.
     boxes: (n_f, K, B) finger links against static boxes.
     box_object: (B,) the object into static boxes.

@@ -36,6 +36,36 @@ from ftm_jax.hand.model import Hand
 from ftm_jax.hand.mujoco_c import mujoco_kinematics
 
 
+def check_fingers(hand: Hand, fingers) -> None:
+  """Refuse fingers whose force polytope the grasp checks do not build: the wrench quality, the
+  weight checks and the simulation take a finger's constant C and box limits with every joint
+  independent (the paper's model, as the search's stored poses do).
+
+  Args:
+    hand: the hand.
+    fingers: the grasping fingers' names.
+
+  Raises:
+    FtmError: naming the finger, for one whose joints are coupled by MJCF equalities (k < m
+      independent coordinates), whose moment arms come from MJCF tendons (C(q)), or whose tendon
+      forces share actuators (``constraints``, A f <= b).
+  """
+  for name in fingers:
+    f = hand.finger(name)
+    why = None
+    if f.chain.coupling is not None:
+      why = "its joints are coupled by the MJCF's equalities"
+    elif f.chain.inputs is not None:
+      why = "its moment arms C(q) come from the MJCF's tendons"
+    elif f.spec.constraints is not None:
+      why = "its tendon forces share actuators (constraints A f <= b)"
+    if why is not None:
+      raise FtmError(f"grasp checks (wrench quality, weight, simulation) model a finger with "
+                     f"independent joints, a constant C and box tendon limits; {why}. Maps and "
+                     "FtM of this finger are supported; its grasps are not yet",
+                     source=hand.source, finger=name, field="fingers")
+
+
 class Hold(NamedTuple):
   """A grasp's wrench quality and weight resistance.
 

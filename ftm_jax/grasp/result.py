@@ -47,7 +47,8 @@ class GraspResult(NamedTuple):
       had the hand; else None.
     verification: the answer's :class:`~ftm_jax.grasp.verify.Verification` when the search verified
       it (the one that passed, or the best one's failure when none did); else None.
-    alternatives: further answers of other starts, best first (feasible in the search, not verified).
+    alternatives: further answers of other starts, best first (feasible in the search; those the
+      search verified carry their ``verification``).
   """
   feasible: bool
   pose: gr.ObjectPose | None

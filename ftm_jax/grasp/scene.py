@@ -25,7 +25,9 @@ from ftm_jax.grasp import objects as go
 from ftm_jax.grasp import problem as gp
 from ftm_jax.grasp import rotations as gr
 from ftm_jax.hand import links
-from ftm_jax.hand.model import Hand
+from ftm_jax.errors import FtmError
+from ftm_jax.hand.mjcf_assets import model_spec
+from ftm_jax.hand.model import Hand, model_fingerprint
 
 #: Name of the object's body, joint and geom in the scene.
 OBJECT = "ftm_grasp_object"
@@ -82,7 +84,12 @@ def _name(m, kind, i) -> str:
 
 
 def _build(hand: Hand, shape: go.Shape, mass: float, friction: float) -> Scene:
-  spec = mujoco.MjSpec.from_file(str(hand.mjcf))
+  spec, _ = model_spec(hand.mjcf, source=hand.source)  # unusable meshes left out, as at load
+  if model_fingerprint(spec.compile()) != hand.fingerprint:
+    raise FtmError("the hand's model is not its MJCF file's (a redesigned hand, e.g. from "
+                   "ftm_jax.design.design_hand): the grasp scene is built from the file, so save "
+                   "the redesigned model as MJCF and load that to verify grasps with it",
+                   source=hand.source, field="mjcf")
   body = spec.worldbody.add_body(name=OBJECT)
   body.add_freejoint(name=OBJECT)
   kind, size = go.mujoco_geom(shape)

@@ -114,8 +114,10 @@ class Evaluation(NamedTuple):
 
   Attributes:
     score: the penalised log objective the searches maximise.
-    log_objective: ``sum_i log(FtM_i + floor_i)``.
-    objective: eq. 32, ``prod_i FtM_i`` where feasible, else 0.
+    log_objective: ``sum_i log(FtM_i + floor_i)`` (with ``quality="wrench"``: the log of the
+      wrench quality).
+    objective: eq. 32, ``prod_i FtM_i`` where feasible, else 0 (with ``quality="wrench"``: the
+      wrench quality).
     ftm: (n_f,) interpolated FtM at each finger's contact (N).
     margins: (n_f,) eq. 33 values ``d0_i . (x_o - x_f(i))`` (m).
     distance: (n_f,) distance of each contact to its finger's reachable set (m).

@@ -389,7 +389,8 @@ def optimize_grasp(maps, problem: gp.GraspProblem, *, key, quality: str = "ftm",
     ``trace`` follows the best answer's lineage through the phases.
 
   Raises:
-    FtmError: a finger without a map, bad sizes or settings.
+    FtmError: a finger without a map, bad sizes or settings, or a finger the grasp checks do not
+      model (:func:`ftm_jax.grasp.hold.check_fingers`).
   """
   _validate(problem, starts, steps)
   if rounds < 1 or elite < 1 or refine_steps < 0 or polish_steps < 0:
@@ -401,6 +402,8 @@ def optimize_grasp(maps, problem: gp.GraspProblem, *, key, quality: str = "ftm",
   verify = hand is not None if verify is None else bool(verify)
   if verify and hand is None:
     raise FtmError("verification needs the hand (optimize_grasp(..., hand=hand))", field="hand")
+  if hand is not None:
+    gh.check_fingers(hand, problem.fingers)
   t0 = time.perf_counter()
   st = prepare(maps, problem, quality=quality, hand=hand, collisions=collisions,
                friction=friction, edges=edges, torque_scale=torque_scale, tolerance=tolerance,

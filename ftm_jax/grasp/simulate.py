@@ -36,7 +36,7 @@ For each of the six directions ``d`` (+x, +y, +z, -x, -y, -z of the hand frame):
 
 The grasp is held when it holds in all six directions; the largest disturbance it holds is the
 smallest over the directions. Deterministic (MuJoCo's step is), bounded in time (at most
-``6 (hold_time + ramp_time) / timestep`` steps).
+``6 (settle_time + hold_time + ramp_time) / timestep`` steps).
 
 References:
   Todorov, Erez, Tassa, "MuJoCo: a physics engine for model-based control", IROS 2012.

@@ -220,7 +220,8 @@ def verify_grasp(hand: Hand, maps: dict, problem: gp.GraspProblem, result: Grasp
     A :class:`Verification`.
 
   Raises:
-    FtmError: the result is not feasible (it has no pose to check), or a finger has no map.
+    FtmError: the result is not feasible (it has no pose to check), a finger has no map, or
+      :func:`ftm_jax.grasp.hold.check_fingers` refuses one.
   """
   if not result.feasible or result.contacts is None:
     raise FtmError("the grasp result is not feasible: there is no pose to verify",
@@ -228,6 +229,7 @@ def verify_grasp(hand: Hand, maps: dict, problem: gp.GraspProblem, result: Grasp
   missing = [n for n in problem.fingers if n not in maps]
   if missing:
     raise FtmError(f"no map for finger(s) {missing}", field="fingers")
+  gh.check_fingers(hand, problem.fingers)
   points = {n: np.asarray(result.contacts[n], np.float64) for n in problem.fingers}
   q0 = {n: maps[n].stored_q(points[n]) for n in points}
   qs = solve_ik(hand, points, q0, iterations=iterations, damping=damping)

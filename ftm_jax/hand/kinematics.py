@@ -144,8 +144,8 @@ def finite_tangents(fn):
 
   MJX's spatial-tendon wrapping (``mujoco.mjx._src.support.wrap_circle``) has isolated
   configurations where the derivative of a tendon's length in the routing (sites, wrapping radii) is
-  not finite: a tangent point at a wrap transition. Measured on the Tetheria Aero thumb: 1 of 4,096
-  sampled configurations, a kink of the length as a function of the sites. There the tangent of
+  not finite: a tangent point at a wrap transition (on the Tetheria Aero thumb, one of a few
+  thousand sampled configurations). There the tangent of
   every output of that configuration is taken as 0 (the derivative of that configuration's
   contribution is dropped; the others are exact); the primal values are unchanged. Batch ``fn``
   (e.g. ``jax.vmap``) before wrapping it, so the replacement is per configuration and per entry.
@@ -155,7 +155,9 @@ def finite_tangents(fn):
 
   Returns:
     The same function with a ``jax.custom_jvp`` rule that computes ``jax.jvp(fn)`` and replaces
-    non-finite tangent entries by 0 (reverse mode transposes the same rule).
+    non-finite tangent entries by 0. Forward mode only (``jax.jvp``, ``jax.jacfwd``): the rule's
+    ``jnp.where`` on the tangent cannot be transposed, so ``jax.grad`` of the wrapped function
+    fails.
   """
   wrapped = jax.custom_jvp(fn)
 

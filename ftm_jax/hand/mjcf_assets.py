@@ -131,6 +131,49 @@ class MeshFileWarning(UserWarning):
   """An MJCF model was loaded without the mesh geoms whose files are missing or are LFS pointers."""
 
 
+def model_spec(mjcf, *, source=None) -> tuple[mujoco.MjSpec, list[MeshFileProblem]]:
+  """The model as a ``mujoco.MjSpec`` (to add to it before compiling, as the grasp scene does),
+  with the meshes :func:`compile_model` leaves out removed, by the same rules.
+
+  Args:
+    mjcf: the MJCF (or URDF) file.
+    source: the file to name in messages (default: the MJCF).
+
+  Returns:
+    ``(spec, problems)``: the spec and the meshes left out (no warning is issued here).
+
+  Raises:
+    FtmError: a body's mass depends on a left-out mesh, or MuJoCo cannot load the model.
+  """
+  mjcf = Path(mjcf)
+  where = source or mjcf
+  bad = mesh_file_problems(mjcf)
+  try:
+    spec = mujoco.MjSpec.from_file(str(mjcf))
+    names = {b.mesh for b in bad}
+    for geom in list(spec.geoms):
+      if geom.type != mujoco.mjtGeom.mjGEOM_MESH or geom.meshname not in names:
+        continue
+      body = geom.parent
+      mass = geom.mass if not math.isnan(geom.mass) else None
+      weighs = (mass is not None and mass > 0) or (mass is None and geom.density > 0)
+      if weighs and not body.explicitinertial:
+        problem = next(b for b in bad if b.mesh == geom.meshname)
+        raise FtmError(f"body {body.name!r} takes its mass from mesh {geom.meshname!r}, and "
+                       f"{problem.file} is {'a Git LFS pointer' if problem.problem == 'lfs-pointer' else 'missing'}: "
+                       "its inertia cannot be computed (fetch the mesh, or give the body an "
+                       "<inertial>)", source=where, field="mesh")
+      spec.delete(geom)
+    for mesh in list(spec.meshes):
+      if mesh.name in names or Path(mesh.file).stem in names:
+        spec.delete(mesh)
+  except FtmError:
+    raise
+  except Exception as e:  # mujoco raises ValueError with the parser's message
+    raise FtmError(f"MuJoCo cannot load the MJCF {mjcf}: {e}", source=where, field="mjcf") from None
+  return spec, bad
+
+
 def compile_model(mjcf, *, source=None) -> tuple[mujoco.MjModel, list[MeshFileProblem]]:
   """Compile an MJCF model; meshes whose files are missing or are Git LFS pointers are left out.
 
@@ -155,24 +198,7 @@ def compile_model(mjcf, *, source=None) -> tuple[mujoco.MjModel, list[MeshFilePr
   try:
     if not bad:
       return mujoco.MjModel.from_xml_path(str(mjcf)), []
-    spec = mujoco.MjSpec.from_file(str(mjcf))
-    names = {b.mesh for b in bad}
-    for geom in list(spec.geoms):
-      if geom.type != mujoco.mjtGeom.mjGEOM_MESH or geom.meshname not in names:
-        continue
-      body = geom.parent
-      mass = geom.mass if not math.isnan(geom.mass) else None
-      weighs = (mass is not None and mass > 0) or (mass is None and geom.density > 0)
-      if weighs and not body.explicitinertial:
-        problem = next(b for b in bad if b.mesh == geom.meshname)
-        raise FtmError(f"body {body.name!r} takes its mass from mesh {geom.meshname!r}, and "
-                       f"{problem.file} is {'a Git LFS pointer' if problem.problem == 'lfs-pointer' else 'missing'}: "
-                       "its inertia cannot be computed (fetch the mesh, or give the body an "
-                       "<inertial>)", source=where, field="mesh")
-      spec.delete(geom)
-    for mesh in list(spec.meshes):
-      if mesh.name in names or Path(mesh.file).stem in names:
-        spec.delete(mesh)
+    spec, bad = model_spec(mjcf, source=source)
     model = spec.compile()
   except FtmError:
     raise

@@ -267,3 +267,11 @@ def test_pyramid_is_inscribed_in_the_cone():
     # half-angle, tan(alpha) = mu cos(pi / k)
     tan_in = np.tan(np.pi / 2 - np.arccos(np.clip(-(facets @ n), -1, 1)))
     np.testing.assert_allclose(tan_in, mu * np.cos(np.pi / k), rtol=1e-5)
+
+
+def test_the_stated_covering_angle_is_that_of_the_direction_set():
+  """wrench.COVERING_ANGLE (the bound R <= radius <= R / cos(theta) of the quality) equals the
+  covering angle of wrench.DIRECTIONS computed from Qhull's facets."""
+  from ftm_jax.geometry import rays
+  from ftm_jax.grasp import wrench
+  assert abs(rays.covering_angle(wrench.DIRECTIONS) - wrench.COVERING_ANGLE) < 1e-4
