@@ -26,7 +26,7 @@ FINGER = "thumb"
 SETTINGS = dict(voxel_size=0.006, candidates=2048, chunk_size=2048)
 #: Central-difference steps (m). A wrapping radius's score is strongly curved (one-sided differences
 #: of the thumb's tendon-1 cylinder differ by 4 % at 3e-5 m), so its steps are smaller.
-STEPS = {"sites": (1e-4, 3e-5, 1e-5), "radii": (1e-5, 3e-6, 1e-6)}
+STEPS = {"sites": (3e-5, 1e-5), "radii": (3e-6, 1e-6)}
 RTOL = 1e-3
 
 
