@@ -157,7 +157,8 @@ def test_inspect_the_aero_hand():
     f = doc["fingers"][n]
     assert len(f["joints"]) == 3 and len(f["coordinates"]) == 2 and len(f["inputs"]) == 1
     assert f["rank"] == 1 and f["underactuated"] and not f["positively_spanning"]
-    assert f["passive"] and any("flat" in note for note in f["notes"])
+    assert f["passive"] and any("J J^T is singular" in note and "FI" in note
+                                for note in f["notes"])
   t = doc["fingers"]["thumb"]
   assert (len(t["joints"]), len(t["coordinates"]), len(t["inputs"]), t["rank"]) == (4, 3, 3, 3)
   assert not t["underactuated"] and t["coordinates"] == ["right_thumb_cmc_abd",
