@@ -53,6 +53,13 @@ def add_parser(sub) -> None:
   m.set_defaults(func=run)
 
 
+def _candidates_text(args) -> str:
+  """The candidate count as the header states it (the default spelled out when none was given)."""
+  if args.candidates is not None:
+    return str(args.candidates)
+  return "2^20 per finger (default)" if args.method == "sample" else "16 seeds per voxel (default)"
+
+
 def run(args) -> int:
   """Build the maps, save them, print the summary, draw the pictures.
 
@@ -81,7 +88,8 @@ def run(args) -> int:
   from ftm_jax.maps.build import CoverageWarning, build_map
 
   print(f"ftm-jax map: hand '{hand.name}' ({hand.source}), fingers {names}, voxel "
-        f"{args.voxel_size * 1000:g} mm, method {args.method}, candidates {args.candidates}, "
+        f"{args.voxel_size * 1000:g} mm, method {args.method}, candidates "
+        f"{_candidates_text(args)}, "
         f"device {jax.default_backend()}", flush=True)
   with common.transaction(transaction) as staged:
     bar = None if args.quiet else ProgressBar("  building")
