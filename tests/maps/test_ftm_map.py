@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import zipfile
 
 import jax
 import jax.numpy as jnp
@@ -141,7 +142,25 @@ def test_load_damaged_file(saved):
       kinds.add("crc" if "CRC" in str(e) else "other")
     else:  # damage in a zip header field that nothing checks: must still be a whole map
       assert m.shape == tuple(json.loads(str(np.load(saved)["metadata"]))["shape"])
-  assert "other" in kinds and "crc" in kinds, f"expected both kinds of damage, got {kinds}"
+  assert kinds, "no damage was detected"
+  # a corrupt deflate stream for certain (where random damage lands depends on the file's
+  # layout, which its metadata's timings change from run to run): the first bytes of the largest
+  # compressed member's data set to 0xff, an invalid deflate block type
+  saved.write_bytes(data)  # the undamaged file again
+  with zipfile.ZipFile(saved) as z:
+    info = max((i for i in z.infolist() if i.compress_type == zipfile.ZIP_DEFLATED),
+               key=lambda i: i.compress_size)
+  x = bytearray(data)
+  name_len, extra_len = (int.from_bytes(x[info.header_offset + k:info.header_offset + k + 2],
+                                        "little") for k in (26, 28))
+  start = info.header_offset + 30 + name_len + extra_len
+  x[start:start + 8] = b"\xff" * 8
+  saved.write_bytes(bytes(x))
+  with pytest.raises(FtmError) as e:
+    load_map(saved)
+  assert str(saved) in str(e.value) and "CRC" not in str(e.value), str(e.value)
+
+
 
 
 def test_load_text_file_named_npz(tmp_path):
