@@ -174,12 +174,8 @@ def pso_grasp(maps, problem: gp.GraspProblem, *, key, particles: int = 64, itera
     feasible in-search objective over all swarms after each iteration.
   """
   search._validate(problem, particles, iterations)
-  if quality == "wrench" and tracked < 1:
-    raise FtmError(f"must be >= 1, got {tracked}", field="tracked")
-  collisions = hand is not None if collisions is None else bool(collisions)
-  verify = hand is not None if verify is None else bool(verify)
-  if verify and hand is None:
-    raise FtmError("verification needs the hand (pso_grasp(..., hand=hand))", field="hand")
+  collisions, verify = search.hand_options(problem, quality, tracked, hand, collisions, verify,
+                                           "pso_grasp")
   t0 = time.perf_counter()
   st = search.prepare(maps, problem, quality=quality, hand=hand, collisions=collisions,
                       friction=friction, edges=edges, torque_scale=torque_scale,

@@ -294,6 +294,25 @@ def prepare(maps, problem: gp.GraspProblem, *, quality: str, hand, collisions, f
   return Settings(objective, fields, hand_fields, normals, FIXED_DIRECTIONS, gw.DIRECTIONS)
 
 
+def hand_options(problem, quality, tracked, hand, collisions, verify, caller: str):
+  """The searches' shared checks of the hand options: ``(collisions, verify)`` resolved (default:
+  on with a hand), and the fingers checked (:func:`ftm_jax.grasp.hold.check_fingers`).
+
+  Raises:
+    FtmError: ``tracked < 1`` with ``quality="wrench"``, verification without the hand, or a
+      finger the grasp checks do not model.
+  """
+  if quality == "wrench" and tracked < 1:
+    raise FtmError(f"must be >= 1, got {tracked}", field="tracked")
+  collisions = hand is not None if collisions is None else bool(collisions)
+  verify = hand is not None if verify is None else bool(verify)
+  if verify and hand is None:
+    raise FtmError(f"verification needs the hand ({caller}(..., hand=hand))", field="hand")
+  if hand is not None:
+    gh.check_fingers(hand, problem.fingers)
+  return collisions, verify
+
+
 def optimize_grasp(maps, problem: gp.GraspProblem, *, key, quality: str = "ftm", hand=None,
                    collisions: bool | None = None, verify: bool | None = None,
                    friction: float | None = None, edges: int = gw.PYRAMID_EDGES,
@@ -396,14 +415,8 @@ def optimize_grasp(maps, problem: gp.GraspProblem, *, key, quality: str = "ftm",
   if rounds < 1 or elite < 1 or refine_steps < 0 or polish_steps < 0:
     raise FtmError(f"need rounds >= 1, elite >= 1, refine_steps >= 0, polish_steps >= 0; got "
                    f"{rounds}, {elite}, {refine_steps}, {polish_steps}", field="rounds")
-  if quality == "wrench" and tracked < 1:
-    raise FtmError(f"must be >= 1, got {tracked}", field="tracked")
-  collisions = hand is not None if collisions is None else bool(collisions)
-  verify = hand is not None if verify is None else bool(verify)
-  if verify and hand is None:
-    raise FtmError("verification needs the hand (optimize_grasp(..., hand=hand))", field="hand")
-  if hand is not None:
-    gh.check_fingers(hand, problem.fingers)
+  collisions, verify = hand_options(problem, quality, tracked, hand, collisions, verify,
+                                    "optimize_grasp")
   t0 = time.perf_counter()
   st = prepare(maps, problem, quality=quality, hand=hand, collisions=collisions,
                friction=friction, edges=edges, torque_scale=torque_scale, tolerance=tolerance,

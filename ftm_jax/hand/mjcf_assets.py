@@ -18,6 +18,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import NamedTuple
 
+import contextlib
 import math
 import warnings
 
@@ -131,6 +132,17 @@ class MeshFileWarning(UserWarning):
   """An MJCF model was loaded without the mesh geoms whose files are missing or are LFS pointers."""
 
 
+@contextlib.contextmanager
+def _mujoco_errors(mjcf, where):
+  """MuJoCo's load and compile errors (ValueError with the parser's message) as one FtmError."""
+  try:
+    yield
+  except FtmError:
+    raise
+  except Exception as e:
+    raise FtmError(f"MuJoCo cannot load the MJCF {mjcf}: {e}", source=where, field="mjcf") from None
+
+
 def model_spec(mjcf, *, source=None) -> tuple[mujoco.MjSpec, list[MeshFileProblem]]:
   """The model as a ``mujoco.MjSpec`` (to add to it before compiling, as the grasp scene does),
   with the meshes :func:`compile_model` leaves out removed, by the same rules.
@@ -148,7 +160,7 @@ def model_spec(mjcf, *, source=None) -> tuple[mujoco.MjSpec, list[MeshFileProble
   mjcf = Path(mjcf)
   where = source or mjcf
   bad = mesh_file_problems(mjcf)
-  try:
+  with _mujoco_errors(mjcf, where):
     spec = mujoco.MjSpec.from_file(str(mjcf))
     names = {b.mesh for b in bad}
     for geom in list(spec.geoms):
@@ -167,10 +179,6 @@ def model_spec(mjcf, *, source=None) -> tuple[mujoco.MjSpec, list[MeshFileProble
     for mesh in list(spec.meshes):
       if mesh.name in names or Path(mesh.file).stem in names:
         spec.delete(mesh)
-  except FtmError:
-    raise
-  except Exception as e:  # mujoco raises ValueError with the parser's message
-    raise FtmError(f"MuJoCo cannot load the MJCF {mjcf}: {e}", source=where, field="mjcf") from None
   return spec, bad
 
 
@@ -194,16 +202,12 @@ def compile_model(mjcf, *, source=None) -> tuple[mujoco.MjModel, list[MeshFilePr
   """
   mjcf = Path(mjcf)
   where = source or mjcf
-  bad = mesh_file_problems(mjcf)
-  try:
-    if not bad:
+  if not mesh_file_problems(mjcf):
+    with _mujoco_errors(mjcf, where):
       return mujoco.MjModel.from_xml_path(str(mjcf)), []
-    spec, bad = model_spec(mjcf, source=source)
+  spec, bad = model_spec(mjcf, source=source)
+  with _mujoco_errors(mjcf, where):
     model = spec.compile()
-  except FtmError:
-    raise
-  except Exception as e:  # mujoco raises ValueError with the parser's message
-    raise FtmError(f"MuJoCo cannot load the MJCF {mjcf}: {e}", source=where, field="mjcf") from None
   warnings.warn(f"{where}: loaded without {len(bad)} mesh(es) whose files cannot be used ("
                 + "; ".join(b.describe() for b in bad[:3]) + (" ..." if len(bad) > 3 else "")
                 + "): their geoms are left out (none carries a body's mass)", MeshFileWarning,
