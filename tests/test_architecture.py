@@ -16,6 +16,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "ftm_jax"
 #: layers only; the two layer-5 packages (grasp, design) may not import each other.
 LAYERS = {
     "ftm_jax.errors": 0, "ftm_jax.cache": 0, "ftm_jax.files": 0, "ftm_jax.compile_cache": 0,
+    "ftm_jax.distributed": 1,
     "ftm_jax.geometry": 1,
     "ftm_jax.metrics": 2,
     "ftm_jax.hand": 3,

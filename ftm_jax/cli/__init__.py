@@ -3,7 +3,7 @@
     ftm-jax init  MODEL.xml [-o SPEC.toml]                  (ftm_jax.cli.init)
     ftm-jax inspect HAND [--json]                           (ftm_jax.cli.inspect)
     ftm-jax map   [--hand SPEC] [--finger a,b] [--voxel-size M] [--candidates N] [--refine K]
-                  [--out DIR]                               (ftm_jax.cli.map)
+                  [--out DIR] [--processes N]               (ftm_jax.cli.map, ftm_jax.cli.launch)
     ftm-jax plot  MAP_OR_DIR --out FIG.png                  (ftm_jax.cli.plot)
     ftm-jax pose  MAP X Y Z [--hand SPEC] [--json]          (ftm_jax.cli.pose)
     ftm-jax grasp [--object sphere --radius R --fingers a,b,c] [--maps DIR] [--pso]
@@ -97,6 +97,7 @@ def main(argv=None) -> int:
   except KeyboardInterrupt:
     print("interrupted", file=sys.stderr)
     return EXIT_INTERRUPTED
+  args.argv = list(sys.argv[1:] if argv is None else argv)  # what several processes each run
   try:
     with warnings.catch_warnings():
       warnings.showwarning = _warning_line

@@ -133,12 +133,13 @@ class Hand:
   @property
   def mjx_model(self):
     """The MJX model in JAX's current default float type (collisions switched off: no step here
-    needs them), put on the device once per model and dtype (:mod:`ftm_jax.cache`)."""
+    needs them), put on the device once per model and dtype (:mod:`ftm_jax.cache`): this process's
+    first device (in a multi-process run, MJX's default, ``jax.devices()[0]``, is process 0's)."""
     dtype = str(jax.numpy.result_type(float))
 
     def build():
       with jax.ensure_compile_time_eval():
-        return mjx().put_model(_kinematic_copy(self.mj_model))
+        return mjx().put_model(_kinematic_copy(self.mj_model), device=jax.local_devices()[0])
     return cache.program(("hand.mjx_model", self.fingerprint, dtype), build)
 
   def finger(self, name: str) -> Finger:

@@ -26,6 +26,7 @@ from ftm_jax.hand.model import Hand
 from ftm_jax.maps import candidates as cand
 from ftm_jax.maps import coverage
 from ftm_jax.maps import refine as refine_mod
+from ftm_jax.maps import selection
 from ftm_jax.maps.ftm_map import FtmMap
 from ftm_jax.maps.grid import Grid, dilate, make_grid
 
@@ -223,8 +224,7 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
                                              for p, r in targets),
           tuple(jnp.asarray(r, dtype) for r in r_ref_values))
   if devices and len(devices) > 1:
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
-    args = jax.device_put(args, NamedSharding(Mesh(np.asarray(devices), ("d",)), P()))
+    args = selection.replicate(args, devices)
   device_key = None if not devices else tuple(str(d) for d in devices)
   program_key = ("maps.build_map", frame, chains, shapes, source, model, bool(gravity), progress,
                  device_key)

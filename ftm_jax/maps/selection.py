@@ -122,6 +122,33 @@ def combine_states(st: VoxelState, axis: str) -> VoxelState:
                     outside=jax.lax.psum(st.outside, axis))
 
 
+def replicate(tree, devices):
+  """Every array of ``tree`` replicated over a 1-D mesh of ``devices``, which may span several
+  processes: each array goes through the host (a committed array cannot move to another process's
+  device) and each process places its own copy on its devices, so every process must hold the same
+  values (the builders' inputs are deterministic). (``jax.device_put`` would compare the copies
+  across processes, and fails on arrays holding NaN, as MJX models do.)
+
+  Args:
+    tree: a pytree of arrays (PRNG keys included) and static leaves.
+    devices: the devices, e.g. ``jax.devices()``.
+
+  Returns:
+    The tree with each array a global, fully replicated ``jax.Array``.
+  """
+  from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+  sharding = NamedSharding(Mesh(np.asarray(devices), ("d",)), P())
+
+  def put(x):
+    if isinstance(x, jax.Array) and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+      return jax.random.wrap_key_data(put(jax.random.key_data(x)), impl=jax.random.key_impl(x))
+    if isinstance(x, (jax.Array, np.ndarray, np.generic)):
+      host = np.asarray(x)
+      return jax.make_array_from_callback(host.shape, sharding, lambda index: host[index])
+    return x
+  return jax.tree.map(put, tree)
+
+
 def run_chunks(make_body, env, states, n_chunks: int, devices=None, *, remat: bool = False):
   """``lax.scan`` of ``make_body(*env)`` over chunk indices 0..n_chunks-1, on one device or split
   into contiguous blocks over ``devices`` with ``shard_map`` and merged by :func:`combine_states`.
