@@ -20,7 +20,9 @@ Sub-benchmarks (one module each, see :data:`SUBBENCHMARKS`):
 * ``lp``: the fixed-iteration LP path for general tendon limits against the exact zonotope path and
   HiGHS (``benchmarks/bench_lp.py``);
 * ``tendon``: maps with C(q) from MJCF tendons against the same model with a constant typed C
-  (``benchmarks/bench_tendon.py``).
+  (``benchmarks/bench_tendon.py``);
+* ``processes``: strong and weak scaling of a whole-hand map over 1 and 2 local processes, one core
+  each (``benchmarks/bench_processes.py``).
 
 Each writes ``benchmarks/results/<name>-<device>-<dtype>.json``; ``python -m benchmarks.make_table``
 turns those files into a Markdown table. Shared machinery lives in :mod:`benchmarks.common`, every
@@ -40,4 +42,5 @@ SUBBENCHMARKS = {
     "design": "benchmarks.bench_design",
     "lp": "benchmarks.bench_lp",
     "tendon": "benchmarks.bench_tendon",
+    "processes": "benchmarks.bench_processes",
 }

@@ -40,6 +40,7 @@ _LAZY = {
     "build_map": "ftm_jax.maps.build", "Grid": "ftm_jax.maps.grid",
     "best_pose": "ftm_jax.maps.pose",
     "optimize_grasp": "ftm_jax.grasp", "optimize_design": "ftm_jax.design",
+    "sweep_designs": "ftm_jax.design", "stack_designs": "ftm_jax.design",
     "view": "ftm_jax.io.view",
 }
 
