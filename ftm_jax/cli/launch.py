@@ -161,8 +161,13 @@ def _join(workers: Sequence[Worker]) -> None:
 def reason(w: Worker, timeout: int) -> str:
   """Why a worker ended, in one line: its status or signal and the gist of its last message."""
   code = w.proc.returncode
-  how = f"was killed by signal {signal.Signals(-code).name}" if code < 0 else \
-      f"exited with status {code}"
+  if code < 0:
+    try:
+      how = f"was killed by signal {signal.Signals(-code).name}"
+    except ValueError:
+      how = f"was killed by signal {-code}"
+  else:
+    how = f"exited with status {code}"
   fatal = next((m.group(1) for m in map(_FATAL.match, w.dump) if m), None)
   if fatal:
     text = " ".join(w.dump)
@@ -174,6 +179,8 @@ def reason(w: Worker, timeout: int) -> str:
     else:
       gist = " ".join(fatal.split(". ")[0].split())[:300]
     return f"{how}: {gist}" + (f" ({detail.group(1)})" if detail else "")
+  if code < 0:  # killed from outside: what it printed before says nothing about why
+    return how
   last = next((t for t in reversed(w.tail) if t.strip()), "")
   return how + (f": {' '.join(last.split())[:300]}" if last else "")
 
