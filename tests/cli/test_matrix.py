@@ -41,7 +41,8 @@ COMPUTE = [("ftm_jax.maps.build", "build_map"), ("ftm_jax.maps", "build_map"),
            ("ftm_jax.io.plots", "slice_figure"), ("ftm_jax.io.plots", "hand_figure"),
            ("ftm_jax.cache", "program"), ("ftm_jax.cache", "compiled"),
            ("ftm_jax.io.view", "view"), ("ftm_jax.io.compare", "report"),
-           ("ftm_jax.hand.discover", "discover"), ("ftm_jax.hand.actuation", "format_report")]
+           ("ftm_jax.hand.discover", "discover"), ("ftm_jax.hand.actuation", "format_report"),
+           ("ftm_jax.cli.launch", "supervise")]
 
 
 def subcommands() -> dict[str, argparse.ArgumentParser]:
@@ -80,7 +81,12 @@ BASELINES = {
 }
 #: Options probed on another command line (grasp's map-building options need no --maps).
 BASELINE_FOR = {("grasp", "voxel_size"): ({}, ["--out", "{out}", "--quiet", "--no-plot"]),
-                ("grasp", "candidates"): ({}, ["--out", "{out}", "--quiet", "--no-plot"])}
+                ("grasp", "candidates"): ({}, ["--out", "{out}", "--quiet", "--no-plot"]),
+                # a cluster's count and id mean something only with a coordinator
+                ("map", "num_processes"): ({}, BASELINES["map"][1] + [
+                    "--coordinator", "127.0.0.1:1", "--process-id", "0"]),
+                ("map", "process_id"): ({}, BASELINES["map"][1] + [
+                    "--coordinator", "127.0.0.1:1", "--num-processes", "2"])}
 #: Numeric option -> (a typical good value, the PROBES it accepts). Every other probe must fail.
 LEGAL = {
     ("map", "voxel_size"): ("0.004", set()),  # 1.5 and 1e30 m are wider than any finger's reach
@@ -88,6 +94,10 @@ LEGAL = {
     ("map", "seed"): ("7", {"0", "-1", "1e30"}),  # any whole number
     ("map", "chunk_size"): ("1024", set()),
     ("map", "refine"): ("8", {"0"}),
+    ("map", "processes"): ("2", set()),
+    ("map", "num_processes"): ("2", set()),
+    ("map", "process_id"): ("1", {"0"}),
+    ("map", "timeout"): ("30", set()),
     ("plot", "axis"): ("1", {"0"}),
     ("plot", "index"): ("1", {"0"}),  # 1e30 is off the tiny map's grid
     ("pose", "x"): ("0.05", {"0", "-1", "1e30", "1.5"}),  # a far target is "unreachable", not bad
