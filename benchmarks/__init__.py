@@ -22,7 +22,11 @@ Sub-benchmarks (one module each, see :data:`SUBBENCHMARKS`):
 * ``tendon``: maps with C(q) from MJCF tendons against the same model with a constant typed C
   (``benchmarks/bench_tendon.py``);
 * ``processes``: strong and weak scaling of a whole-hand map over 1 and 2 local processes, one core
-  each (``benchmarks/bench_processes.py``).
+  each (``benchmarks/bench_processes.py``);
+* ``sweep``: maps per second of design sweeps, K = 1, 8, 64 designs in one compiled call, against a
+  loop of ``build_map`` calls (``benchmarks/bench_sweep.py``);
+* ``profile``: where a whole-hand map's time goes, per stage and per finger's FI, R(P_acc) and JLI,
+  with XLA's FLOP and byte counts (``benchmarks/bench_profile.py``).
 
 Each writes ``benchmarks/results/<name>-<device>-<dtype>.json``; ``python -m benchmarks.make_table``
 turns those files into a Markdown table. Shared machinery lives in :mod:`benchmarks.common`, every
@@ -43,4 +47,6 @@ SUBBENCHMARKS = {
     "lp": "benchmarks.bench_lp",
     "tendon": "benchmarks.bench_tendon",
     "processes": "benchmarks.bench_processes",
+    "sweep": "benchmarks.bench_sweep",
+    "profile": "benchmarks.bench_profile",
 }

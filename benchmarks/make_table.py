@@ -66,7 +66,7 @@ def _machine(doc: dict, baseline: bool = False) -> str:
 
 def _unit(doc: dict, case: dict) -> str:
   u = case.get("items_unit", "items")
-  return {"configurations": "configs/s",
+  return {"configurations": "configs/s", "configs": "configs/s", "maps (designs)": "maps/s",
           "hand configurations (5 fingers each)": "hand-configs/s"}.get(u, "items/s")
 
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # GPU benchmark run on a lent machine (see README "Benchmarks"): installs the carried
 # mujoco / mujoco-mjx wheels from .whl/ into /tmp/site, then runs the chosen stages and copies
-# every GPU result file to $OUT.  Usage: benchmarks/run_gpu.sh metrics map scaling tendon
+# every GPU result file to $OUT.  Usage: benchmarks/run_gpu.sh metrics map scaling tendon sweep profile
 set -o pipefail
 export PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/gpu_out}
@@ -32,6 +32,10 @@ for stage in "$@"; do
         --chunked-sizes 4194304 --chunk 131072 --repeats 5 --max-seconds 3 ;;
     tendon)
       timeout 240 $B tendon --device gpu --candidates 4194304 --chunk 65536 --repeats 3 ;;
+    sweep)
+      timeout 240 $B sweep --device gpu --candidates 131072 --batch 8 --repeats 3 ;;
+    profile)
+      timeout 200 $B profile --device gpu --chunk 131072 --repeats 10 ;;
     scaling)
       timeout 200 $B scaling --device gpu --repeats 2 \
         --sizes 1000 100000 1000000 10000000 100000000 --chunk 131072 ;;
