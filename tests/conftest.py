@@ -127,3 +127,18 @@ def toy_maps():
             "thumb": toy_map("thumb", ("THJ5", "THJ4", "THJ3", "THJ2", "THJ1"), (10, 12, 9),
                              dtype=dtype, seed=2, **kw)}
   return make
+
+
+def pytest_collection_modifyitems(session, config, items):
+  """Start the notebooks (tests/notebook_runner.py) in the background when their test is selected,
+  so that their kernels compile beside the first tests; the run is closed at the session's end."""
+  if any(item.nodeid.startswith("tests/test_notebooks.py::test_notebook_runs") for item in items):
+    try:
+      import nbclient  # noqa: F401
+      import nbformat  # noqa: F401
+    except ImportError:  # the notebook tests skip themselves
+      return
+    import notebook_runner
+    run = notebook_runner.Run()
+    config.stash[notebook_runner.RUN] = run
+    config.add_cleanup(run.close)

@@ -6,9 +6,9 @@ scores, to 1e-6 of the field's largest value (seen: ~2e-7 in float32).
 
 Each run is ``tests/distributed_worker.py`` (a single finger's map, the whole hand's map, a sweep of
 5 designs over 1, 2 or 4 processes). The one-process reference runs with four local devices, so it
-also checks ``build_map(devices=...)`` over the devices of one process. The whole hand at 4
-processes compiles the whole-hand program in each of 4 processes on this 2-core machine (~160 s):
-the 4-process run covers the single finger and the sweep, the 2-process run all three.
+also checks ``build_map(devices=...)`` over the devices of one process. Both the 2- and the
+4-process runs cover all three (the 4-process run compiles the whole-hand program in each of 4
+processes on this 2-core machine: ~160 s).
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ def test_reference_is_not_trivial_and_local_devices_agree(reference):
 
 
 @pytest.mark.parametrize("processes,parts", [(2, ("finger", "hand", "sweep")),
-                                             (4, ("finger", "sweep"))])
+                                             (4, ("finger", "hand", "sweep"))])
 def test_processes_give_the_one_process_results(reference, tmp_path, processes, parts):
   res = _run(tmp_path / "r.npz", processes, FTM_JAX_TEST_PARTS=",".join(parts))
   assert int(res["processes"]) == processes and int(res["devices"]) == processes

@@ -1,21 +1,19 @@
 """Execute every notebook in notebooks/ with nbclient (the venv's python3 kernel) and fail on any
 error. Each runs in its own temporary working directory, so the files it writes stay out of the tree;
-they run concurrently (one kernel process each).
+they run concurrently (one kernel process each), from the moment the suite is collected
+(tests/notebook_runner.py).
 """
 
 from __future__ import annotations
-
-import concurrent.futures
-import os
-import sys
-from pathlib import Path
 
 import pytest
 
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
-NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
+import notebook_runner  # noqa: E402
+
+NOTEBOOKS = notebook_runner.NOTEBOOKS
 
 
 def test_there_are_notebooks():
@@ -32,32 +30,16 @@ def test_committed_notebook_has_no_outputs(path):
           f"{path.name} cell {i}: clear the outputs before committing"
 
 
-def _execute(path: Path, workdir: Path):
-  """Run one notebook in ``workdir``; returns the executed notebook or the exception it raised."""
-  nb = nbformat.read(path, as_version=4)
-  client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
-                                   resources={"metadata": {"path": str(workdir)}})
-  try:
-    client.execute()  # raises CellExecutionError, naming the cell, on any error
-  except Exception as e:  # noqa: BLE001  (reported by the notebook's own test below)
-    return e
-  return nb
-
-
 @pytest.fixture(scope="module")
-def executed(tmp_path_factory):
-  """Every notebook executed, all at once (each kernel is its own process, so they overlap on the
-  CPU: the suite waits for the slowest, not for the sum). name -> (notebook or exception, workdir)."""
-  # the kernelspec's argv is "python": jupyter_client maps it to sys.executable (the venv's);
-  # PATH is set too, for anything the kernel starts
-  mp = pytest.MonkeyPatch()
-  mp.setenv("PATH", str(Path(sys.executable).parent) + os.pathsep + os.environ["PATH"])
-  dirs = {p.stem: tmp_path_factory.mktemp(p.stem) for p in NOTEBOOKS}
-  with concurrent.futures.ThreadPoolExecutor(max_workers=len(NOTEBOOKS)) as pool:
-    futures = {p.stem: pool.submit(_execute, p, dirs[p.stem]) for p in NOTEBOOKS}
-    out = {name: (f.result(), dirs[name]) for name, f in futures.items()}
-  mp.undo()
-  return out
+def executed(request):
+  """Every notebook executed (started in the background when the suite was collected: see
+  tests/notebook_runner.py; started here if it was not). name -> (notebook or exception,
+  workdir)."""
+  run = request.config.stash.get(notebook_runner.RUN, None)
+  if run is None:
+    run = notebook_runner.Run()
+    request.addfinalizer(run.close)
+  return run.results()
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])

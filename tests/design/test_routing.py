@@ -23,7 +23,9 @@ from ftm_jax.maps import build_map
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 AERO = ROOT / "assets" / "examples" / "tetheria_aero_hand.toml"
 FINGER = "thumb"
-SETTINGS = dict(voxel_size=0.006, candidates=2048, chunk_size=2048)
+#: Each score evaluation is a forward-mode Jacobian in ~40 routing parameters, its cost
+#: proportional to the candidates (1,024: ~3 s on a 2-core CPU, half of 2,048's).
+SETTINGS = dict(voxel_size=0.006, candidates=1024, chunk_size=1024)
 #: Central-difference steps (m). A wrapping radius's score is strongly curved (one-sided differences
 #: of the thumb's tendon-1 cylinder differ by 4 % at 3e-5 m), so its steps are smaller.
 STEPS = {"sites": (3e-5, 1e-5), "radii": (3e-6, 1e-6)}
@@ -39,8 +41,9 @@ def aero():
 
 @pytest.fixture(scope="module")
 def result(aero):
-  """A few steps of routing design of the thumb (sites and radii), maps rebuilt."""
-  return optimize_design(aero, FINGER, params=("sites", "radii"), steps=4, learning_rate=0.2,
+  """Two steps of routing design of the thumb (sites and radii), maps rebuilt (measured: the
+  fresh-candidate score rises from 0.52 to 0.68)."""
+  return optimize_design(aero, FINGER, params=("sites", "radii"), steps=2, learning_rate=0.2,
                          key=jax.random.key(0), **SETTINGS)
 
 

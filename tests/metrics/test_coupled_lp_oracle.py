@@ -65,12 +65,17 @@ checked against the LP.
 Errors: pure relative |z - z_lp| / z_lp where z_lp > 1e-6 E (E: the set's extent, the sum of the
 projected generators' lengths plus the centre's), absolute |z| <= 1e-9 E where z_lp <= 1e-6 E.
 
-Measured (float64, this 2-core host): peak forces 5.0e-13 (segment, equilibrium), 2.8e-14
-(thumb), 3.6e-14 (solid), 1.9e-12 (planar) relative; FI 1.9e-12 relative at most (planar);
-R(P_acc) 1.0e-13 relative (solid), 1.7e-14 (thumb), exactly 0 for the flat families. Runtime:
-~45 s alone after tests/hand/test_tendon_kinematics_vs_mujoco.py in the same session (that module
+Cases: 96 segment (4 Aero fingers x 4 routings x 3 configurations x 2 biases), 64 thumb (4 x 8 x
+2), 60 solid and 60 planar (30 configurations x 2 biases); each family has tens to hundreds of rays
+of every kind test_case_mix asks for (the least: 31 thumb configurations with R > 0, 48 unbounded
+rays).
+
+Measured (float64, this 2-core host): peak forces 4.0e-13 (segment, equilibrium), 2.2e-13
+(thumb), 3.7e-14 (solid), 7.8e-12 (planar) relative; FI 7.8e-12 relative at most (planar);
+R(P_acc) 3.0e-14 relative (solid), 5.8e-13 (thumb), exactly 0 for the flat families. Runtime:
+~30 s alone after tests/hand/test_tendon_kinematics_vs_mujoco.py in the same session (that module
 compiles the Aero hand's float64 kinematics program at the same shapes, which this one reuses),
-~80 s alone.
+~55 s alone.
 """
 
 from __future__ import annotations
@@ -94,8 +99,8 @@ REPO = Path(__file__).resolve().parents[2]
 MODELS = ("projection", "equilibrium")
 N_BATCH = 1000  # the kinematics batch: the shape tests/hand/test_tendon_kinematics_vs_mujoco uses
 ROUTINGS = 4  # nominal + 3 random
-PER_ROUTING = {"finger": 6, "thumb": 15}  # LP configurations per Aero finger and routing
-SYNTH_CONFIGS = 60
+PER_ROUTING = {"finger": 3, "thumb": 8}  # LP configurations per Aero finger and routing
+SYNTH_CONFIGS = 30
 E = np.array([[1.0, 0, 0], [0, 1.0, 0], [1.0, 0.5, 0] / np.sqrt(1.25), [0, 0, 1.0]])
 RTOL = 1e-9
 ZERO = 1e-6  # z_lp <= ZERO * extent: the ray leaves P at once

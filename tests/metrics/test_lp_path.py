@@ -96,9 +96,11 @@ def box():
     empty = (jnp.zeros((1000, 0, N_T)), jnp.zeros((1000, 0)))
     lp = jax.tree.map(np.asarray, LP(*args, *empty))
     ex = jax.tree.map(np.asarray, jax.jit(jax.vmap(_exact_metrics))(*args))
-    fi_lp = ftm_jax.force_index(*(args[k][0] for k in (0, 2, 3, 4, 5)), jnp.ones(R_D),
-                                constraints=(jnp.zeros((0, N_T)), jnp.zeros((0,))))
-    fi_ex = ftm_jax.force_index(*(args[k][0] for k in (0, 2, 3, 4, 5)), jnp.ones(R_D))
+    # under jit: one program each (called eagerly, the LP path's loop compiles op by op, ~8 s)
+    fi = jax.jit(ftm_jax.force_index)
+    fi_lp = fi(*(args[k][0] for k in (0, 2, 3, 4, 5)), jnp.ones(R_D),
+               constraints=(jnp.zeros((0, N_T)), jnp.zeros((0,))))
+    fi_ex = fi(*(args[k][0] for k in (0, 2, 3, 4, 5)), jnp.ones(R_D))
     yield dict(lp=lp, ex=ex, fi=(float(fi_lp), float(fi_ex)))
 
 
