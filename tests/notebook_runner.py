@@ -30,10 +30,13 @@ def _execute(path: Path, workdir: Path, env: dict):
   nb = nbformat.read(path, as_version=4)
   client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
                                    resources={"metadata": {"path": str(workdir)}})
-  try:
-    client.execute(env=env)  # raises CellExecutionError, naming the cell, on any error
-  except Exception as e:  # noqa: BLE001  (reported by the notebook's own test)
-    return e
+  # the kernel's own stderr (its start-up warnings) goes to a file beside the notebook's outputs,
+  # not to the terminal the suite reports on
+  with open(workdir / "kernel-stderr.log", "w") as log:
+    try:
+      client.execute(env=env, stderr=log)  # raises CellExecutionError, naming the cell, on error
+    except Exception as e:  # noqa: BLE001  (reported by the notebook's own test)
+      return e
   return nb
 
 
