@@ -1,7 +1,8 @@
 """Per-stage profile of a whole-hand map: candidates, kinematics, each finger's FI, R(P_acc) and JLI, and
 the per-voxel selection, each jitted and timed alone on one chunk.
 
-The bundled Shadow Hand, every finger, one chunk of ``--chunk`` quasi-random whole-hand
+The bundled Shadow Hand, every finger (the specs as ``build_map`` evaluates them: parallel tendon
+columns merged, :func:`ftm_jax.metrics.spec.merge_parallel_tendons`), one chunk of ``--chunk`` quasi-random whole-hand
 configurations (key ``--seed``), paper voxel 2 mm. Stages (each its own compiled program; its
 inputs made beforehand and kept in memory, so each time is of that stage alone):
 
@@ -12,6 +13,8 @@ inputs made beforehand and kept in memory, so each time is of that stage alone):
 * ``<finger> JLI``: the joint-limit index (eq. 23);
 * ``<finger> metrics``: the three together as the map builder runs them (one fused program,
   ``ftm_jax.metrics.composite.assess_batch``): compared with the sum of the three above;
+* ``<finger> metrics, every tendon``: the same without merging parallel tendon columns
+  (``build_map(..., merge_tendons=False)``), for comparison;
 * ``selection``: the per-voxel best-candidate update of every finger's grid.
 
 Each stage records its time per chunk (median of ``--repeats``), its throughput (configurations per
@@ -62,6 +65,7 @@ def _profile_case(case: dict) -> dict:
   from ftm_jax.maps import selection
   from ftm_jax.maps.grid import make_grid, voxel_index
   from ftm_jax.metrics import composite, force, front, joint_limits
+  from ftm_jax.metrics.spec import merge_parallel_tendons
 
   hand = load_hand("shadow")
   names = mb.resolve_fingers(hand, None)
@@ -69,7 +73,8 @@ def _profile_case(case: dict) -> dict:
   k_bounds, k_run = jax.random.split(jax.random.key(case["seed"]))
   bounds = mb.workspace_bounds(hand, names, samples=1 << 16, key=k_bounds)
   grids = tuple(make_grid(*bounds[n], case["voxel_size"]) for n in names)
-  specs = tuple(hand.finger(n).spec for n in names)
+  full_specs = tuple(hand.finger(n).spec for n in names)
+  specs = tuple(merge_parallel_tendons(s) for s in full_specs)
   mx = hand.mjx_model
   dtype = mx.body_pos.dtype
   chunk = case["chunk"]
@@ -99,7 +104,7 @@ def _profile_case(case: dict) -> dict:
   kins = timed("kinematics", kin, mx, qs)
   assessed = []
   move = lambda x: jnp.moveaxis(x, 0, -1)
-  for n, spec, q, (_, jac, mass) in zip(names, specs, qs, kins):
+  for n, spec, full, q, (_, jac, mass) in zip(names, specs, full_specs, qs, kins):
     jt, mt, qt = move(jac), move(mass), move(q)
     c = jnp.asarray(spec.coupling, dtype)
     d = jnp.asarray(spec.directions, dtype)
@@ -121,6 +126,8 @@ def _profile_case(case: dict) -> dict:
     timed(f"{n} JLI", jli, spec, qt, finger=n)
     assessed.append(timed(f"{n} metrics", lambda spec, jac, mass, q: composite.assess_batch(
         spec, jac, mass, q), spec, jac, mass, q, finger=n))
+    timed(f"{n} metrics, every tendon", lambda spec, jac, mass, q: composite.assess_batch(
+        spec, jac, mass, q), full, jac, mass, q, finger=n)
 
   states = tuple(selection.init_state(g.size, ch.num_joints, np.shape(s.directions)[0], dtype)
                  for g, ch, s in zip(grids, chains, specs))
@@ -135,7 +142,7 @@ def _profile_case(case: dict) -> dict:
   timed("selection", select, states, qs, kins, tuple(assessed))
   memory = common.memory_snapshot()
   n_chunks = -(-case["candidates"] // chunk)
-  parts = [k for k in stages if not k.endswith(" metrics")]  # the fused rows overlap their parts
+  parts = [k for k in stages if "metrics" not in k]  # the fused rows overlap their parts
   pipeline = ["candidates", "kinematics", "selection"] + [f"{n} metrics" for n in names]
   for v in stages.values():
     v["scaled_to_candidates_s"] = v["per_chunk_median_s"] * n_chunks
@@ -144,7 +151,10 @@ def _profile_case(case: dict) -> dict:
     stages[k]["share_of_pipeline"] = stages[k]["scaled_to_candidates_s"] / total
   fused = {n: {"fused_s": stages[f"{n} metrics"]["per_chunk_median_s"],
                "sum_of_parts_s": sum(stages[f"{n} {p}"]["per_chunk_median_s"]
-                                     for p in ("FI", "R(P_acc)", "JLI"))} for n in names}
+                                     for p in ("FI", "R(P_acc)", "JLI")),
+               "every_tendon_s": stages[f"{n} metrics, every tendon"]["per_chunk_median_s"],
+               "tendons": specs[i].num_tendons, "tendons_unmerged": full_specs[i].num_tendons}
+           for i, n in enumerate(names)}
   device = jax.devices()[0]
   peak = PEAKS.get(device.device_kind)
   if peak:
@@ -156,7 +166,10 @@ def _profile_case(case: dict) -> dict:
           "n_chunks": n_chunks, "grid_voxels": {n: g.size for n, g in zip(names, grids)},
           "stages": stages, "timed_stages": parts, "pipeline": pipeline,
           "pipeline_scaled_s": total, "fused_vs_parts": fused, "device_peak": peak,
-          "device_kind": device.device_kind, "_memory": memory}
+          "device_kind": device.device_kind,
+          "merge_speedup_metrics": sum(v["every_tendon_s"] for v in fused.values())
+                                   / sum(v["fused_s"] for v in fused.values()),
+          "_memory": memory}
 
 
 def run_case(case: dict) -> dict:
@@ -201,7 +214,8 @@ def main(args) -> list:
       for k, v in ((k, r["stages"][k]) for k in r["pipeline"])]
   payload["headline"] = {
       **{f"share_{k}": r["stages"][k]["share_of_pipeline"] for k in r["pipeline"]},
-      "pipeline_scaled_s": r["pipeline_scaled_s"]}
+      "pipeline_scaled_s": r["pipeline_scaled_s"],
+      "metrics_speedup_from_merged_tendons": r["merge_speedup_metrics"]}
   path = common.write_result(NAME, device, "f32", payload)
   print(f"[profile] wrote {path}")
   for k, v in r["stages"].items():

@@ -29,6 +29,7 @@ from ftm_jax.maps import refine as refine_mod
 from ftm_jax.maps import selection
 from ftm_jax.maps.ftm_map import FtmMap
 from ftm_jax.maps.grid import Grid, dilate, make_grid
+from ftm_jax.metrics.spec import merge_parallel_tendons
 
 METHODS = ("sample", "ik")
 
@@ -141,7 +142,8 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
               method: str = "sample", key=None, chunk_size: int | None = None,
               model: str = "projection", gravity: bool = False, ik_iterations: int = 40,
               prepass: int = 1 << 16, grids: dict | None = None, r_max: dict | None = None,
-              devices=None, progress: Callable[[int, int], None] | None = None, refine=None):
+              devices=None, progress: Callable[[int, int], None] | None = None, refine=None,
+              merge_tendons: bool = True):
   """Build the FtM map of one finger, several, or the whole hand (paper Sec. III-E).
 
   Args:
@@ -174,6 +176,10 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
       default), an iteration count, or a :class:`~ftm_jax.maps.refine.RefineSettings`. The same as
       ``refine_maps(hand, build_map(...), ...)``; ``metadata["refine"]`` records the settings and
       the gain.
+    merge_tendons: evaluate the metrics with parallel tendon columns merged
+      (:func:`ftm_jax.metrics.spec.merge_parallel_tendons`: the same torque polytope with fewer
+      generators, so the same metrics to rounding, at less cost); False evaluates every tendon.
+      ``metadata["metric_tendons"]`` records the tendons the metrics used per finger.
 
   Returns:
     An :class:`FtmMap` for a single name, else a dict of them. Each map's
@@ -203,7 +209,8 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
   if grids is None:
     grids = {n: make_grid(t.min(axis=0), t.max(axis=0), voxel_size) for n, t in fresh.items()}
   glist = tuple(grids[n] for n in names)
-  specs = tuple(hand.finger(n).spec for n in names)
+  specs = tuple(merge_parallel_tendons(hand.finger(n).spec) if merge_tendons
+                else hand.finger(n).spec for n in names)
   if method == "sample":
     candidates = int(candidates or (1 << 20))
     source = cand.SampleCandidates(candidates, chunk_size)
@@ -211,7 +218,8 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
   else:
     seeds = int(candidates or 16)
     pre = build_map(hand, list(names), voxel_size=voxel_size, candidates=prepass, method="sample",
-                    key=k_bounds, chunk_size=chunk_size, model=model, grids=grids)
+                    key=k_bounds, chunk_size=chunk_size, model=model, grids=grids,
+                    merge_tendons=merge_tendons)
     targets, t_max = _targets(pre, names, glist)
     source = cand.IkCandidates(seeds, int(ik_iterations), chunk_size, t_max)
     candidates = seeds
@@ -241,7 +249,8 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
           "method": method, "candidates": int(candidates), "evaluated": int(source.evaluated),
           "model": model, "gravity": bool(gravity), "voxel_size": float(voxel_size),
           "dtype": str(dtype), "seconds": seconds, "compile_seconds": compile_s,
-          "run_seconds": run_s, "key": np.asarray(jax.random.key_data(key)).tolist()}
+          "run_seconds": run_s, "key": np.asarray(jax.random.key_data(key)).tolist(),
+          "metric_tendons": {n: s.num_tendons for n, s in zip(names, specs)}}
   maps = {n: _to_map(hand, n, g, r, *res, meta, fresh[n])
           for n, g, r, res in zip(names, glist, r_ref_values, out)}
   for m in maps.values():

@@ -283,3 +283,60 @@ class FingerSpec:
   def __repr__(self):
     return (f"FingerSpec(m={self.num_joints}, n={self.num_tendons}, r={np.shape(self.directions)[0]}, "
             f"actuation={self.actuation!r})")
+
+
+def merge_parallel_tendons(spec: FingerSpec, *, rtol: float = 1e-12) -> FingerSpec:
+  """The same torque polytope with parallel tendon columns merged into one (an exact reduction).
+
+  ``P_tau = {C f : f_min <= f <= f_max} = sum_k C_k [f_min_k, f_max_k]`` is a Minkowski sum of
+  segments. Where ``C_j = l C_i`` (a flexor and its antagonist on the same joints: ``l < 0``; the
+  paper's C4 pairs every column with its negative), the two segments are collinear and
+  ``C_i [a_i, b_i] + C_j [a_j, b_j] = C_i [a_i + min(l a_j, l b_j), b_i + max(l a_j, l b_j)]``;
+  a zero column adds nothing. The merged spec's P_tau is therefore the same set, with fewer
+  generators: the zonotopes behind FI (eq. 17) and R(P_acc) (eq. 20) have fewer facets (the
+  Shadow Hand's index finger: 8 tendons in 4 antagonist pairs, so C(4, 2) = 6 generator pairs in
+  R^3 instead of C(8, 2) = 28), so the metrics cost less and agree to rounding.
+
+  The merged "tendons" are virtual: their limits may be negative, so the result is not validated
+  (``replace(validate=False)``) and is meant for the metrics only. A spec with shared-actuator
+  ``constraints`` (rows over the individual tendons) or with ``actuation="mjcf"`` (C changes with
+  the configuration) is returned unchanged, as is one without parallel columns.
+
+  Args:
+    spec: a validated :class:`FingerSpec` (concrete values).
+    rtol: columns i, j are parallel where ``|C_j - l C_i| <= rtol |C_j|`` (float64).
+
+  Returns:
+    The merged :class:`FingerSpec` (``spec`` itself when nothing merges).
+
+  References:
+    Li et al. 2024, eqs. 2-3 (P_tau); Ziegler, Lectures on Polytopes, Sec. 7.3 (zonotopes as
+    Minkowski sums of segments).
+  """
+  if spec.constraints is not None or spec.actuation == "mjcf":
+    return spec
+  c = np.asarray(spec.coupling, np.float64)
+  lo_in = np.asarray(spec.f_min, np.float64)
+  hi_in = np.asarray(spec.f_max, np.float64)
+  cols, lo, hi = [], [], []
+  for j in range(c.shape[1]):
+    v = c[:, j]
+    nv = float(np.linalg.norm(v))
+    if nv == 0.0:
+      continue  # C_j f = 0 for every f
+    for k, u in enumerate(cols):
+      lam = float(u @ v) / float(u @ u)
+      if np.linalg.norm(v - lam * u) <= rtol * nv:
+        a, b = lam * lo_in[j], lam * hi_in[j]
+        lo[k] += min(a, b)
+        hi[k] += max(a, b)
+        break
+    else:
+      cols.append(v)
+      lo.append(float(lo_in[j]))
+      hi.append(float(hi_in[j]))
+  if len(cols) == c.shape[1]:
+    return spec
+  dt = np.asarray(spec.coupling).dtype
+  return spec.replace(validate=False, coupling=np.stack(cols, axis=1).astype(dt),
+                      f_min=np.asarray(lo, dt), f_max=np.asarray(hi, dt))

@@ -101,6 +101,24 @@ def test_a_finger_map_does_not_depend_on_the_fingers_built_with_it(small_maps, i
   assert both.r_max == pytest.approx(index_map.r_max, rel=1e-5)
 
 
+def test_merged_tendons_select_the_same_map_as_every_tendon(shadow, small_maps, small_settings):
+  """The builder's metrics use the spec with parallel tendon columns merged (the same torque
+  polytope: tests/metrics/test_merge_tendons.py); built with every tendon instead
+  (``merge_tendons=False``), the thumb's and the index finger's maps select the same configuration
+  in every voxel, and their metrics agree to float32 rounding."""
+  full = build_map(shadow, ["thumb", "index"], key=jax.random.key(0), merge_tendons=False,
+                   **small_settings)
+  for name, m in full.items():
+    merged = small_maps[name]
+    assert merged.metadata["metric_tendons"][name] == shadow.finger(name).spec.num_tendons - 1
+    assert m.metadata["metric_tendons"][name] == shadow.finger(name).spec.num_tendons
+    for f in ("reachable", "q", "counts"):
+      np.testing.assert_array_equal(getattr(merged, f), getattr(m, f), err_msg=(name, f))
+    for f in ("fi", "radius", "peak_forces", "dmi", "ftm"):
+      a, b = getattr(merged, f), getattr(m, f)
+      assert np.abs(a - b).max() <= 1e-5 * np.abs(b).max(), (name, f)
+
+
 def test_bad_arguments_raise_ftm_error(shadow):
   for kwargs, word in [(dict(finger="pinky"), "pinky"), (dict(finger=[]), "finger"),
                        (dict(finger="index", voxel_size=0.0), "voxel_size"),
