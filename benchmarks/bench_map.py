@@ -118,6 +118,7 @@ def _stages_case(case: dict) -> dict:
   from ftm_jax.maps import selection
   from ftm_jax.maps.grid import make_grid, voxel_index
   from ftm_jax.metrics import composite
+  from ftm_jax.metrics.spec import merge_parallel_tendons
 
   hand = load_hand("shadow")
   names = mb.resolve_fingers(hand, None if case["fingers"] == "all" else case["fingers"])
@@ -125,7 +126,8 @@ def _stages_case(case: dict) -> dict:
   k_bounds, k_run = jax.random.split(jax.random.key(case["seed"]))
   bounds = mb.workspace_bounds(hand, names, samples=1 << 16, key=k_bounds)
   grids = tuple(make_grid(*bounds[n], case["voxel_size"]) for n in names)
-  specs = tuple(hand.finger(n).spec for n in names)
+  # as build_map evaluates them: parallel tendon columns merged
+  specs = tuple(merge_parallel_tendons(hand.finger(n).spec) for n in names)
   mx = hand.mjx_model
   dtype = mx.body_pos.dtype
   chunk = case["chunk"]
