@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-from benchmarks import baselines, common
+from benchmarks import baselines, bench_profile, common
 
 NAME = "map"
 MODULE = "benchmarks.bench_map"
@@ -116,7 +116,7 @@ def _stages_case(case: dict) -> dict:
   from ftm_jax.maps import build as mb
   from ftm_jax.maps import candidates as cand
   from ftm_jax.maps import selection
-  from ftm_jax.maps.grid import make_grid, voxel_index
+  from ftm_jax.maps.grid import make_grid
   from ftm_jax.metrics import composite
   from ftm_jax.metrics.spec import merge_parallel_tendons
 
@@ -146,13 +146,7 @@ def _stages_case(case: dict) -> dict:
     return tuple(composite.assess_batch(s, jac, mass, q)
                  for s, q, (_, jac, mass) in zip(specs, qs, kins))
 
-  @jax.jit
-  def select(states, qs, kins, assessed):
-    out = []
-    for st, g, q, (tip, _, _), a in zip(states, grids, qs, kins, assessed):
-      flat, inside = voxel_index(tip, g.origin, g.voxel_size, g.shape)
-      out.append(selection.update_state(st, flat, inside, q, a))
-    return tuple(out)
+  select = jax.jit(bench_profile.select_function(grids))
 
   states = tuple(selection.init_state(g.size, c.num_joints, np.shape(s.directions)[0], dtype)
                  for g, c, s in zip(grids, chains, specs))

@@ -54,6 +54,21 @@ def _cost(compiled) -> dict:
   return {"flops": ca.get("flops"), "bytes_accessed": ca.get("bytes accessed")}
 
 
+def select_function(grids):
+  """The per-voxel selection stage of every finger's grid, as a function of (states, qs, kins,
+  assessed): what the map builder does with each chunk's candidates (also bench_map's stages)."""
+  from ftm_jax.maps import selection
+  from ftm_jax.maps.grid import voxel_index
+
+  def select(states, qs, kins, assessed):
+    out = []
+    for st, g, q, (tip, _, _), a in zip(states, grids, qs, kins, assessed):
+      flat, inside = voxel_index(tip, g.origin, g.voxel_size, g.shape)
+      out.append(selection.update_state(st, flat, inside, q, a))
+    return tuple(out)
+  return select
+
+
 def _profile_case(case: dict) -> dict:
   import jax
   import jax.numpy as jnp
@@ -63,7 +78,7 @@ def _profile_case(case: dict) -> dict:
   from ftm_jax.maps import build as mb
   from ftm_jax.maps import candidates as cand
   from ftm_jax.maps import selection
-  from ftm_jax.maps.grid import make_grid, voxel_index
+  from ftm_jax.maps.grid import make_grid
   from ftm_jax.metrics import composite, force, front, joint_limits
   from ftm_jax.metrics.spec import merge_parallel_tendons
 
@@ -132,14 +147,7 @@ def _profile_case(case: dict) -> dict:
   states = tuple(selection.init_state(g.size, ch.num_joints, np.shape(s.directions)[0], dtype)
                  for g, ch, s in zip(grids, chains, specs))
 
-  def select(states, qs, kins, assessed):
-    out = []
-    for st, g, q, (tip, _, _), a in zip(states, grids, qs, kins, assessed):
-      flat, inside = voxel_index(tip, g.origin, g.voxel_size, g.shape)
-      out.append(selection.update_state(st, flat, inside, q, a))
-    return tuple(out)
-
-  timed("selection", select, states, qs, kins, tuple(assessed))
+  timed("selection", select_function(grids), states, qs, kins, tuple(assessed))
   memory = common.memory_snapshot()
   n_chunks = -(-case["candidates"] // chunk)
   parts = [k for k in stages if "metrics" not in k]  # the fused rows overlap their parts
