@@ -289,13 +289,16 @@ def merge_parallel_tendons(spec: FingerSpec, *, rtol: float = 1e-12) -> FingerSp
   """The same torque polytope with parallel tendon columns merged into one (an exact reduction).
 
   ``P_tau = {C f : f_min <= f <= f_max} = sum_k C_k [f_min_k, f_max_k]`` is a Minkowski sum of
-  segments. Where ``C_j = l C_i`` (a flexor and its antagonist on the same joints: ``l < 0``; the
-  paper's C4 pairs every column with its negative), the two segments are collinear and
+  segments. Where ``C_j = l C_i`` (two tendons routed over the same joints with proportional
+  moment arms; ``l < 0`` for an antagonist), the two segments are collinear and
   ``C_i [a_i, b_i] + C_j [a_j, b_j] = C_i [a_i + min(l a_j, l b_j), b_i + max(l a_j, l b_j)]``;
   a zero column adds nothing. The merged spec's P_tau is therefore the same set, with fewer
-  generators: the zonotopes behind FI (eq. 17) and R(P_acc) (eq. 20) have fewer facets (the
-  Shadow Hand's index finger: 8 tendons in 4 antagonist pairs, so C(4, 2) = 6 generator pairs in
-  R^3 instead of C(8, 2) = 28), so the metrics cost less and agree to rounding.
+  generators: the zonotopes behind FI (eq. 17) and R(P_acc) (eq. 20) have fewer facets, so the
+  metrics cost less and agree to rounding. The paper's C4 and C5 (eqs. 25, 29) have one pair
+  of identical columns each (tendons 4 and 8 of C4, 5 and 10 of C5): the Shadow Hand's index
+  finger has 7 distinct generators instead of 8, so C(7, 2) = 21 generator pairs in R^3 instead
+  of 28 and C(7, 3) = 35 facet subsets for R(P_acc) instead of 56 (the thumb: 36 instead of 45
+  and 126 instead of 210).
 
   The merged "tendons" are virtual: their limits may be negative, so the result is not validated
   (``replace(validate=False)``) and is meant for the metrics only. A spec with shared-actuator
@@ -335,7 +338,7 @@ def merge_parallel_tendons(spec: FingerSpec, *, rtol: float = 1e-12) -> FingerSp
       cols.append(v)
       lo.append(float(lo_in[j]))
       hi.append(float(hi_in[j]))
-  if len(cols) == c.shape[1]:
+  if len(cols) == c.shape[1] or not cols:
     return spec
   dt = np.asarray(spec.coupling).dtype
   return spec.replace(validate=False, coupling=np.stack(cols, axis=1).astype(dt),

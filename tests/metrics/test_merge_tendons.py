@@ -26,7 +26,7 @@ def test_the_shadow_hand_merges_its_identical_columns(shadow):
     s = shadow.finger(name).spec
     m = merge_parallel_tendons(s)
     assert m.coupling.shape == (s.num_coordinates, n), name
-    # the last two columns of the paper's C4 (and of the thumb's C5) are the same tendon route:
+    # columns 4 and 8 of the paper's C4 (5 and 10 of C5) are the same column:
     # one virtual tendon with [0.5 + 0.5, 100 + 100] N
     k = int(np.argmax(m.f_max))
     assert (m.f_min[k], m.f_max[k]) == (1.0, 200.0), name
