@@ -5,7 +5,6 @@ FTM_JAX_PROCESS_ID in the environment). Process 0 saves every result to the .npz
 Usage: python distributed_worker.py OUT.npz
 """
 
-import os
 import sys
 import warnings
 
@@ -33,11 +32,9 @@ def main(out: str) -> None:
   hand = load_hand("shadow")
   key = jax.random.key(7)
   res = {"processes": jax.process_count(), "devices": len(jax.devices())}
-  parts = os.environ.get("FTM_JAX_TEST_PARTS", "finger,hand,sweep").split(",")
   one = build_map(hand, "index", key=key, devices=devices, **SETTINGS)
-  built = [("finger", {"index": one})]
-  if "hand" in parts:
-    built.append(("hand", build_map(hand, None, key=key, devices=devices, **SETTINGS)))
+  built = [("finger", {"index": one}),
+           ("hand", build_map(hand, None, key=key, devices=devices, **SETTINGS))]
   for tag, maps in built:
     for n, m in maps.items():
       for f in FIELDS:

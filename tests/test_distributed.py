@@ -99,14 +99,12 @@ def test_reference_is_not_trivial_and_local_devices_agree(reference):
   assert _differences(reference, "hand", reference, "devices") == []
 
 
-@pytest.mark.parametrize("processes,parts", [(2, ("finger", "hand", "sweep")),
-                                             (4, ("finger", "hand", "sweep"))])
-def test_processes_give_the_one_process_results(reference, tmp_path, processes, parts):
-  res = _run(tmp_path / "r.npz", processes, FTM_JAX_TEST_PARTS=",".join(parts))
+@pytest.mark.parametrize("processes", [2, 4])
+def test_processes_give_the_one_process_results(reference, tmp_path, processes):
+  res = _run(tmp_path / "r.npz", processes)
   assert int(res["processes"]) == processes and int(res["devices"]) == processes
-  bad = [d for p in parts for d in _differences(reference, p, res, p)]
+  bad = [d for p in ("finger", "hand", "sweep") for d in _differences(reference, p, res, p)]
   assert bad == []
-  assert not any(k.startswith("hand.") for k in res.files) or "hand" in parts
 
 
 def test_cluster_from_arguments_and_environment():
