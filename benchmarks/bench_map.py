@@ -25,6 +25,7 @@ Cases (each in a fresh subprocess, which also gives its peak memory):
 
 from __future__ import annotations
 
+import hashlib
 import time
 
 import numpy as np
@@ -48,7 +49,8 @@ def _ftm_case(case: dict) -> dict:
   hand = load_hand("shadow")
   fingers = None if case["fingers"] == "all" else case["fingers"]
   kw = dict(voxel_size=case["voxel_size"], candidates=case["candidates"], method=case["method"],
-            chunk_size=case["chunk"], key=jax.random.key(case["seed"]))
+            chunk_size=case["chunk"], key=jax.random.key(case["seed"]),
+            prune=case.get("prune", True))
   if case["method"] == "ik":
     kw["ik_iterations"] = case.get("ik_iterations", 20)
   t0 = time.perf_counter()
@@ -64,11 +66,15 @@ def _ftm_case(case: dict) -> dict:
   memory = common.memory_snapshot()
   meta0 = next(iter(first.values())).metadata
   per_finger = {}
+  digest = hashlib.sha256()
   for name, m in maps.items():
     s = m.summary()
     per_finger[name] = {"reachable_voxels": s["voxels"], "fi": s["fi"], "dmi": s["dmi"],
                         "jli": s["jli"], "ftm": s["ftm"], "grid": list(m.shape),
-                        "candidates_in_grid": int(m.counts.sum())}
+                        "candidates_in_grid": int(m.counts.sum()),
+                        "evaluated_in_full": m.metadata["evaluated_in_full"]}
+    for field in (m.q, m.counts, m.fi, m.dmi, m.jli, m.ftm, m.peak_forces, np.float64(m.r_max)):
+      digest.update(np.ascontiguousarray(field).tobytes())
   voxels = sum(v["reachable_voxels"] for v in per_finger.values())
   finger_candidates = sum(v["candidates_in_grid"] for v in per_finger.values())
   run = sorted(r["run_s"] for r in runs)
@@ -82,7 +88,9 @@ def _ftm_case(case: dict) -> dict:
       "run_s": {"min": run[0], "median": float(np.median(run)), "max": run[-1], "all": run},
       "wall_s": {"min": wall[0], "median": float(np.median(wall)), "max": wall[-1], "all": wall},
       "throughput_finger_candidates_per_s": evaluated / float(np.median(run)),
-      "dtype": meta0["dtype"], "_memory": memory,
+      "dtype": meta0["dtype"], "_memory": memory, "pruned": meta0["pruned"],
+      "evaluated_in_full": sum(v["evaluated_in_full"] for v in per_finger.values()),
+      "map_sha256": digest.hexdigest(),
   }
 
 
@@ -193,6 +201,8 @@ def add_arguments(p) -> None:
                  help="candidates per chunk; several values sweep the whole-hand sample cases "
                       "(the other cases use the first)")
   p.add_argument("--no-baselines", action="store_true", help="skip the mujoco+pycapacity baseline")
+  p.add_argument("--no-full", action="store_true",
+                 help="skip the whole-hand map evaluated in full (no pruning), the pruned map's check")
   p.add_argument("--stages", action="store_true",
                  help="also time the stages of the first whole-hand case one chunk at a time")
 
@@ -208,6 +218,10 @@ def main(args) -> list:
   cases = [dict(kind="ftm_jax", fingers="all", method="sample", candidates=n,
                 label=f"whole hand sample n={n}{sweep(c)}", **dict(base, chunk=c))
            for n in p["candidates"] for c in chunks]
+  if p["candidates"] and not getattr(args, "no_full", False):  # the same map, evaluated in full
+    cases.append(dict(kind="ftm_jax", fingers="all", method="sample", candidates=p["candidates"][-1],
+                      prune=False, label=f"whole hand sample n={p['candidates'][-1]} full",
+                      **base))
   cases += [dict(kind="ftm_jax", fingers=["index"], method="sample", candidates=n,
                  label=f"index sample n={n}", **base) for n in p["index_candidates"]]
   if p["ik_seeds"]:
@@ -263,6 +277,19 @@ def main(args) -> list:
                    "ratio_to_limit": e["run_s"]["median"] / limit})
   if checks:
     payload["goal_check"] = checks
+  full = [e for e in entries if e["case"].get("prune") is False and "error" not in e]
+  for f in full:
+    same = [e for e in entries if "error" not in e and e is not f and e["case"]["method"] == "sample"
+            and e["case"]["fingers"] == "all" and e["case"]["candidates"] == f["case"]["candidates"]
+            and e["case"]["chunk"] == f["case"]["chunk"]]
+    for e in same:
+      payload.setdefault("pruning_check", []).append({
+          "label": e["label"], "full_label": f["label"],
+          "identical_map": e["map_sha256"] == f["map_sha256"],
+          "run_s_pruned": e["run_s"]["median"], "run_s_full": f["run_s"]["median"],
+          "speedup": f["run_s"]["median"] / e["run_s"]["median"],
+          "compile_s_pruned": e["compile_s"], "compile_s_full": f["compile_s"],
+          "fraction_evaluated_in_full": e["evaluated_in_full"] / e["finger_candidates_evaluated"]})
   path = common.write_result(NAME, device, "f32", payload)
   for e in entries:
     if "error" in e:
@@ -273,6 +300,9 @@ def main(args) -> list:
           f"{e['candidates_per_reachable_voxel']:.1f} cand/voxel, "
           f"x{e.get('speedup_vs_mujoco_pycapacity', float('nan')):.0f} vs baseline, "
           f"peak {(e.get('peak_memory_bytes') or 0) / 2**20:.0f} MiB")
+  for c in payload.get("pruning_check", []):
+    print(f"  pruning: {c['label']} vs {c['full_label']}: identical map {c['identical_map']}, "
+          f"x{c['speedup']:.2f}, {100 * c['fraction_evaluated_in_full']:.1f}% evaluated in full")
   for r in stage_results:
     if "error" in r:
       print(f"  stages: ERROR {r['error'][:300]}")

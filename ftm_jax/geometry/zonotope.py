@@ -147,14 +147,21 @@ def _facets_3d(z: Zonotope) -> HalfSpaces:
   a = jnp.concatenate(blocks, axis=1)  # (3, S, *batch), S = n (n - 1) / 2, lexicographic pairs
   gsq = g[0] * g[0] + g[1] * g[1] + g[2] * g[2]  # (n, *batch)
   gprod = jnp.concatenate([gsq[i:i + 1] * gsq[i + 1:] for i in range(n - 1)], axis=0)
+  return _pair_halfspaces(a, g, c, gsq, gprod, _own(n, 2), _rtol(g.dtype))
+
+
+def _pair_halfspaces(a, g, c, gsq, gprod, own, rtol) -> HalfSpaces:
+  """Both signs of the pair normals ``a`` (3, S, *batch) (unnormalised cross products of the pairs
+  marked by ``own`` (S, n)) with the zonotope's support offsets; a pair is valid where
+  ``|a|^2 > rtol^2 |g_i|^2 |g_j|^2`` (``gprod``)."""
   sq = a[0] * a[0] + a[1] * a[1] + a[2] * a[2]  # (S, *batch)
-  valid = sq > (_rtol(g.dtype) ** 2) * gprod
+  valid = sq > (rtol ** 2) * gprod
   inv = jnp.where(valid, 1.0 / jnp.sqrt(jnp.where(valid, sq, 1.0)), 0.0)
   unit = a * inv[None]
   unit = unit.at[0].set(jnp.where(valid, unit[0], 1.0))  # arbitrary unit normal where masked
   dots = (unit[0][:, None] * g[0][None] + unit[1][:, None] * g[1][None]
           + unit[2][:, None] * g[2][None])  # (S, n, *batch)
-  spread = _spread(dots, gsq, _own(n, 2))
+  spread = _spread(dots, gsq, own)
   centre = unit[0] * c[0] + unit[1] * c[1] + unit[2] * c[2]
   normals = jnp.swapaxes(unit, 0, 1)  # (S, 3, *batch)
   return HalfSpaces(
@@ -162,6 +169,37 @@ def _facets_3d(z: Zonotope) -> HalfSpaces:
       offsets=jnp.concatenate([spread + centre, spread - centre], axis=0),
       valid=jnp.concatenate([valid, valid], axis=0),
   )
+
+
+def pair_facets(z: Zonotope, pairs, *, margin: float = 100.0) -> HalfSpaces:
+  """The rows of :func:`facets` of a zonotope in R^3 that belong to the given generator pairs: a
+  subset of its facets, chosen at run time.
+
+  Each row is a supporting half-space of Z, so the bounds it gives are upper bounds of the exact
+  ones: :func:`radius_upper_bound` of ``R``, :func:`ray_upper_bounds` of ray lengths. A pair counts
+  as valid only where its cross product is ``margin`` times longer than :func:`facets` requires, so
+  every valid row here is, rounding included, a valid row of :func:`facets` too.
+
+  Args:
+    z: zonotope in R^3 (centre (3, *batch), generators (3, n, *batch)).
+    pairs: (k, 2) integer generator indices ``i != j`` (may be traced).
+    margin: the validity threshold relative to :func:`facets`' (>= 1).
+
+  Returns:
+    HalfSpaces with 2k rows: ``+a`` of every pair, then ``-a``.
+  """
+  g = z.generators
+  c = linalg.pad_batch(z.center, 1, g.ndim - 2)
+  n = g.shape[1]
+  pairs = jnp.asarray(pairs)
+  gi, gj = jnp.take(g, pairs[:, 0], axis=1), jnp.take(g, pairs[:, 1], axis=1)  # (3, k, *batch)
+  a = jnp.stack([gi[1] * gj[2] - gi[2] * gj[1], gi[2] * gj[0] - gi[0] * gj[2],
+                 gi[0] * gj[1] - gi[1] * gj[0]], axis=0)
+  gsq = g[0] * g[0] + g[1] * g[1] + g[2] * g[2]
+  gprod = jnp.take(gsq, pairs[:, 0], axis=0) * jnp.take(gsq, pairs[:, 1], axis=0)
+  cols = jnp.arange(n)[None, :]
+  own = (cols == pairs[:, :1]) | (cols == pairs[:, 1:])
+  return _pair_halfspaces(a, g, c, gsq, gprod, own, margin * _rtol(g.dtype))
 
 
 def facets(z: Zonotope, *, lower_rank: bool = False) -> HalfSpaces:
@@ -448,6 +486,69 @@ def inscribed_radius(h: HalfSpaces) -> jnp.ndarray:
   inf = jnp.asarray(jnp.inf, h.offsets.dtype)
   r = jnp.min(jnp.where(h.valid, h.offsets, inf), axis=0)
   return jnp.where(jnp.isfinite(r), jnp.maximum(r, 0.0), 0.0)
+
+
+def radius_upper_bound(h: HalfSpaces, slack=0.0) -> jnp.ndarray:
+  """An upper bound of the inscribed radius from some of a polytope's supporting half-spaces.
+
+  A ball of radius R about the origin inside P lies in every half-space ``a.x <= h`` containing P,
+  so ``R <= h`` for each unit ``a``: ``max(0, min_k h_k + slack)`` over the valid rows, ``+inf``
+  where none is valid.
+
+  Args:
+    h: unit-normal half-spaces containing the polytope (e.g. :func:`pair_facets`).
+    slack: added to every offset (a rounding allowance, broadcast against the batch).
+
+  Returns:
+    (*batch) upper bounds of :func:`inscribed_radius` of the whole H-representation.
+  """
+  inf = jnp.asarray(jnp.inf, h.offsets.dtype)
+  r = jnp.min(jnp.where(h.valid, h.offsets, inf), axis=0)
+  return jnp.where(jnp.isfinite(r), jnp.maximum(r + slack, 0.0), inf)
+
+
+def ray_upper_bounds(h: HalfSpaces, directions: jnp.ndarray, *, slack=0.0,
+                     min_cosine: float = 1e-2) -> jnp.ndarray:
+  """Upper bounds of the ray lengths ``max{z >= 0 : z d in P}`` from some of P's supporting
+  half-spaces.
+
+  ``z d`` in P implies ``z (a.d) <= h`` for each half-space ``a.x <= h`` containing P, so every row
+  with ``a.d > 0`` bounds z by ``h / (a.d)``. Only rows with ``a.d >= min_cosine |d|`` are used
+  (nearly parallel rows would amplify rounding); the bound is ``max(0, min (h_k + slack) / (a_k.d))``
+  over them, ``+inf`` where none applies. An upper bound of :func:`ray_lengths` of any
+  H-representation of P (0 where the ray misses P).
+
+  The directions are taken one at a time in a ``lax.fori_loop``: in one fused loop nest XLA:CPU
+  recomputes the offsets (a sum over the generators) for every direction, several times slower.
+
+  Args:
+    h: unit-normal half-spaces containing the polytope (e.g. :func:`pair_facets`), K rows.
+    directions: (r, d, *batch) directions (not necessarily unit).
+    slack: added to every offset (a rounding allowance, broadcast against the batch).
+    min_cosine: the smallest ``a.d / |d|`` of a row that is used.
+
+  Returns:
+    (r, *batch) upper bounds, in units of the directions' lengths.
+  """
+  nb = max(h.normals.ndim - 2, jnp.ndim(directions) - 2)
+  normals = linalg.pad_batch(h.normals, 2, nb)  # (K, d, *batch)
+  dirs = linalg.pad_batch(directions, 2, nb)  # (r, d, *batch)
+  valid = linalg.pad_batch(h.valid, 1, nb)
+  off = linalg.pad_batch(h.offsets, 1, nb) + slack  # (K, *batch)
+  batch = jnp.broadcast_shapes(off.shape[1:], dirs.shape[2:])
+  inf = jnp.asarray(jnp.inf, off.dtype)
+
+  def one(i, out):
+    d = jax.lax.dynamic_index_in_dim(dirs, i, 0, keepdims=False)  # (d, *batch)
+    ad = linalg.sum_leading(jnp.stack([d[c][None] * normals[:, c]
+                                       for c in range(normals.shape[1])]))  # (K, *batch)
+    dlen = jnp.sqrt(linalg.sum_leading(d * d))[None]
+    use = valid & (ad >= min_cosine * dlen) & (dlen > 0)
+    z = jnp.min(jnp.where(use, off / jnp.where(use, ad, 1.0), inf), axis=0)
+    z = jnp.where(jnp.isfinite(z), jnp.maximum(z, 0.0), inf)
+    return jax.lax.dynamic_update_index_in_dim(out, jnp.broadcast_to(z, batch), i, 0)
+
+  return jax.lax.fori_loop(0, dirs.shape[0], one, jnp.zeros((dirs.shape[0],) + batch, off.dtype))
 
 
 def contains_origin(h: HalfSpaces) -> jnp.ndarray:

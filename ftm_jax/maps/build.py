@@ -25,6 +25,7 @@ from ftm_jax.hand.kinematics import chain_kinematics
 from ftm_jax.hand.model import Hand
 from ftm_jax.maps import candidates as cand
 from ftm_jax.maps import coverage
+from ftm_jax.maps import pruning
 from ftm_jax.maps import refine as refine_mod
 from ftm_jax.maps import selection
 from ftm_jax.maps.ftm_map import FtmMap
@@ -43,6 +44,23 @@ def default_chunk_size(backend: str | None = None) -> int:
   chunks tried on an H100, ``benchmarks/results/map-chunk-sweep-gpu-f32.json``)."""
   backend = backend or jax.default_backend()
   return 1 << 14 if backend == "cpu" else 1 << 16
+
+
+def default_prune(backend: str | None = None) -> bool:
+  """Whether ``build_map`` prunes when not told: on the CPU, where it was measured faster
+  (``benchmarks/results/map-cpu-f32.json``); elsewhere off (not measured on an accelerator)."""
+  return (backend or jax.default_backend()) == "cpu"
+
+
+def resolve_prune(prune) -> pruning.PruneSettings | None:
+  """``build_map``'s ``prune`` argument as settings (None: no pruning)."""
+  if prune is None:
+    prune = default_prune()
+  if isinstance(prune, pruning.PruneSettings):
+    return prune
+  if not isinstance(prune, (bool, np.bool_)):
+    raise FtmError(f"expected True, False, None or a PruneSettings, got {prune!r}", field="prune")
+  return pruning.PruneSettings() if prune else None
 
 
 def resolve_fingers(hand: Hand, finger) -> tuple[str, ...]:
@@ -135,6 +153,7 @@ def _to_map(hand, name, grid, r_ref, st, reach, dmi, ftm, meta, fresh_tips) -> F
       counts=counts, r_max=float(r_ref) if r_ref > 0 else float(st.r_max),
       directions=np.asarray(f.spec.directions), weights=np.asarray(f.spec.weights),
       metadata={**meta, "outside_grid": int(st.outside), "r_max_own": float(st.r_max),
+                "evaluated_in_full": int(st.evaluated),
                 "coverage": coverage.coverage(grid, reach_np, counts, fresh_tips)})
 
 
@@ -143,7 +162,7 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
               model: str = "projection", gravity: bool = False, ik_iterations: int = 40,
               prepass: int = 1 << 16, grids: dict | None = None, r_max: dict | None = None,
               devices=None, progress: Callable[[int, int], None] | None = None, refine=None,
-              merge_tendons: bool = True):
+              merge_tendons: bool = True, prune=None):
   """Build the FtM map of one finger, several, or the whole hand (paper Sec. III-E).
 
   Args:
@@ -180,6 +199,11 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
       (:func:`ftm_jax.metrics.spec.merge_parallel_tendons`: the same torque polytope with fewer
       generators, so the same metrics to rounding, at less cost); False evaluates every tendon.
       ``metadata["metric_tendons"]`` records the tendons the metrics used per finger.
+    prune: skip the full metrics of candidates that cannot change the map
+      (:mod:`ftm_jax.maps.pruning`: upper bounds from a few facets; the same map, ``R_max`` and
+      counts): True, False, a :class:`~ftm_jax.maps.pruning.PruneSettings`, or None (the
+      default: on where the default backend is the CPU, see :func:`default_prune`). Applies to the
+      fingers with box tendon limits and the projection model; ``metadata["pruned"]`` names them.
 
   Returns:
     An :class:`FtmMap` for a single name, else a dict of them. Each map's
@@ -197,6 +221,7 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
   if chunk_size <= 0:
     raise FtmError(f"must be positive, got {chunk_size}", field="chunk_size")
   settings = refine_mod.refine_settings(refine)
+  prune = resolve_prune(prune)
   names = resolve_fingers(hand, finger)
   actuation.check_model_supported(hand, names, model)
   key = jax.random.key(0) if key is None else key
@@ -219,7 +244,7 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
     seeds = int(candidates or 16)
     pre = build_map(hand, list(names), voxel_size=voxel_size, candidates=prepass, method="sample",
                     key=k_bounds, chunk_size=chunk_size, model=model, grids=grids,
-                    merge_tendons=merge_tendons)
+                    merge_tendons=merge_tendons, prune=prune)
     targets, t_max = _targets(pre, names, glist)
     source = cand.IkCandidates(seeds, int(ik_iterations), chunk_size, t_max)
     candidates = seeds
@@ -235,10 +260,10 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
     args = selection.replicate(args, devices)
   device_key = None if not devices else tuple(str(d) for d in devices)
   program_key = ("maps.build_map", frame, chains, shapes, source, model, bool(gravity), progress,
-                 device_key)
+                 device_key, prune)
   run, compile_s = cache.compiled(
       program_key, cand.map_program(frame, chains, shapes, source, model=model, gravity=gravity,
-                                    progress=progress, devices=devices), args)
+                                    progress=progress, devices=devices, prune=prune), args)
   t2 = time.perf_counter()
   out = run(*args)
   jax.block_until_ready(out)
@@ -250,7 +275,9 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
           "model": model, "gravity": bool(gravity), "voxel_size": float(voxel_size),
           "dtype": str(dtype), "seconds": seconds, "compile_seconds": compile_s,
           "run_seconds": run_s, "key": np.asarray(jax.random.key_data(key)).tolist(),
-          "metric_tendons": {n: s.num_tendons for n, s in zip(names, specs)}}
+          "metric_tendons": {n: s.num_tendons for n, s in zip(names, specs)},
+          "pruned": [n for n, p in zip(names, pruning.prunable(specs, chains, model))
+                     if p and prune is not None]}
   maps = {n: _to_map(hand, n, g, r, *res, meta, fresh[n])
           for n, g, r, res in zip(names, glist, r_ref_values, out)}
   for m in maps.values():

@@ -31,7 +31,7 @@ from ftm_jax.hand.chain import FingerChain, HandFrame, finger_key
 from ftm_jax.hand.ik import dls_step
 from ftm_jax.hand import kinematics
 from ftm_jax.hand.kinematics import chain_kinematics
-from ftm_jax.maps import sampling, selection
+from ftm_jax.maps import pruning, sampling, selection
 from ftm_jax.maps.grid import voxel_index
 from ftm_jax.metrics import composite
 
@@ -85,34 +85,27 @@ class GridArgs(NamedTuple):
   voxel_size: jnp.ndarray
 
 
-def evaluate(mx, frame: HandFrame, chains: tuple[FingerChain, ...], specs, qs, *, model: str,
-             gravity: bool, finite_tangents: bool = False):
-  """Tips and assessments of a batch of whole-hand candidates (one configuration per finger each).
-
-  Kinematics are vmapped over the batch; the metrics run in the trailing-batch layout
-  (:func:`ftm_jax.metrics.assess_batch`).
+def kinematics_batch(mx, frame: HandFrame, chains: tuple[FingerChain, ...], qs, *, gravity: bool,
+                     finite_tangents: bool = False):
+  """Kinematics (tips, Jacobians, mass matrices, biases) of a batch of whole-hand candidates, one
+  configuration per finger each, vmapped over the batch.
 
   Args:
     mx: MJX model.
     frame: the hand's static frame.
     chains: the fingers' chains.
-    specs: tuple of FingerSpec (traced: design gradients flow through them).
     qs: tuple of (B, m_f) configurations.
-    model: fingertip force model.
-    gravity: include the gravity torque bias.
+    gravity: compute the gravity torques.
     finite_tangents: forward-mode tangents of the kinematics in ``mx`` that are not finite are 0
       (:func:`ftm_jax.hand.kinematics.finite_tangents`; for gradients in an MJCF tendon routing).
 
   Returns:
-    tuple of ``(tips (B, 3), Assessment with leading batch)`` per finger.
+    tuple of :class:`~ftm_jax.hand.kinematics.FingerKinematics` with a leading batch, per finger.
   """
   def kin(mx, qs):
     return jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=True,
                                                 gravity=gravity))(*qs)
-  kins = (kinematics.finite_tangents(kin) if finite_tangents else kin)(mx, qs)
-  return tuple((k.tip, composite.assess_batch(spec, k.jac, k.mass, q, bias=k.bias(gravity),
-                                              model=model, coupling=k.coupling))
-               for spec, q, k in zip(specs, qs, kins))
+  return (kinematics.finite_tangents(kin) if finite_tangents else kin)(mx, qs)
 
 
 def coordinate_limits(chain: FingerChain, spec):
@@ -163,7 +156,8 @@ def sample_configurations(key, start, count: int, chains, specs, dtype):
 
 def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, source, *,
                    model: str, gravity: bool, progress: Callable | None = None, devices=None,
-                   remat: bool = False, finite_tangents: bool = False):
+                   remat: bool = False, finite_tangents: bool = False,
+                   prune: pruning.PruneSettings | None = None):
   """The candidate loop as a function ``run(mx, specs, key, grids, targets) -> tuple[VoxelState]``.
 
   Args:
@@ -176,7 +170,10 @@ def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, so
     progress: optional ``callback(done_chunks, total_chunks)`` called from inside the loop.
     devices: None or several devices to shard the chunks over.
     remat: recompute each chunk in the backward pass (for gradients through the loop).
-    finite_tangents: see :func:`evaluate` (design gradients in an MJCF tendon routing).
+    finite_tangents: see :func:`kinematics_batch` (design gradients in an MJCF tendon routing).
+    prune: None (every candidate evaluated in full) or :class:`~ftm_jax.maps.pruning.PruneSettings`:
+      the fingers where :func:`~ftm_jax.maps.pruning.prunable` holds evaluate in full only the
+      candidates that can change their map (the same states; not differentiable).
 
   Returns:
     ``run(mx, specs, key, grids, targets)``: ``grids`` one :class:`GridArgs` per finger; ``targets``
@@ -191,9 +188,14 @@ def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, so
     dtype = mx.body_pos.dtype
     states = tuple(selection.init_state(v, len(c.qpos_adr), np.shape(s.directions)[0], dtype)
                    for v, c, s in zip(sizes, chains, specs))
+    pruned = (pruning.prunable(specs, chains, model) if prune is not None
+              else (False,) * len(chains))
+    bindings = tuple(pruning.init_binding(s.num_tendons) if p else None
+                     for s, p in zip(specs, pruned))
 
     def make_body(mx, specs, key, grids, targets):
-      def body(states, c):
+      def body(carry, c):
+        states, bindings = carry
         qs = sample_configurations(key, c * chunk, chunk, chains, specs, dtype)
         item = c * chunk + jnp.arange(chunk)
         if ik:
@@ -213,42 +215,53 @@ def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, so
           qs = jax.lax.fori_loop(0, source.iterations, step, qs)
         else:
           live = item < source.count
-        res = evaluate(mx, frame, chains, specs, qs, model=model, gravity=gravity,
-                       finite_tangents=finite_tangents)
-        new = []
-        for f, (st, shape, g, q, (tip, a)) in enumerate(zip(states, shapes, grids, qs, res)):
-          flat, inside = voxel_index(tip, g.origin, g.voxel_size, shape)
+        kins = kinematics_batch(mx, frame, chains, qs, gravity=gravity,
+                                finite_tangents=finite_tangents)
+        new, new_bindings = [], []
+        for f, (st, shape, g, q, k) in enumerate(zip(states, shapes, grids, qs, kins)):
+          flat, inside = voxel_index(k.tip, g.origin, g.voxel_size, shape)
           legal = within_limits(q, specs[f])
           if ik:
             goal_flat, _ = voxel_index(goals[f], g.origin, g.voxel_size, shape)
             asked = live & targets[f][1][ti]
             ok = asked & legal & inside & (flat == goal_flat)  # converged into the target voxel
-            st = selection.account(st, a.radius, ok, asked & ~ok)
+            counted, missed = ok, asked & ~ok
           else:
             ok = live & legal & inside
-            st = selection.account(st, a.radius, live & legal, live & legal & ~inside)
-          new.append(selection.update_state(st, flat, ok, q, a))
+            counted, missed = live & legal, live & legal & ~inside
+          bd = bindings[f]
+          if pruned[f]:
+            st, bd = pruning.fold(st, bd, specs[f], q, k.jac, k.mass, k.bias(gravity), flat, ok,
+                                  counted, missed, prune)
+          else:
+            a = composite.assess_batch(specs[f], k.jac, k.mass, q, bias=k.bias(gravity),
+                                       model=model, coupling=k.coupling)
+            st = selection.update_state(selection.account(st, a.radius, counted, missed, chunk),
+                                        flat, ok, q, a)
+          new.append(st)
+          new_bindings.append(bd)
         if progress is not None:
           jax.debug.callback(progress, c + 1, n_chunks)
-        return tuple(new), None
+        return (tuple(new), tuple(new_bindings)), None
       return body
 
     return selection.run_chunks(make_body, (mx, specs, key, grids, targets), states, n_chunks,
-                                devices, remat=remat)
+                                devices, remat=remat, extra=bindings)
 
   return run
 
 
-def map_program(frame, chains, shapes, source, *, model, gravity, progress=None, devices=None):
-  """The map builder's program: :func:`states_program`, then each finger's DMI normalisation and
-  FtM (:func:`ftm_jax.maps.selection.finish`).
+def map_program(frame, chains, shapes, source, *, model, gravity, progress=None, devices=None,
+                prune=None):
+  """The map builder's program: :func:`states_program` (``prune``: see there), then each finger's
+  DMI normalisation and FtM (:func:`ftm_jax.maps.selection.finish`).
 
   Returns:
     ``run(mx, specs, key, grids, targets, r_refs) -> tuple[(VoxelState, reachable, dmi, ftm)]``
     (flat over each grid); an ``r_refs`` entry > 0 replaces that finger's own R_max.
   """
   states = states_program(frame, chains, shapes, source, model=model, gravity=gravity,
-                          progress=progress, devices=devices)
+                          progress=progress, devices=devices, prune=prune)
 
   def run(mx, specs, key, grids, targets, r_refs):
     out = states(mx, specs, key, grids, targets)

@@ -34,6 +34,8 @@ class VoxelState(NamedTuple):
     counts: (V,) int32 candidates whose tip fell in the voxel.
     r_max: () largest R over all candidates.
     outside: () int32 candidates whose tip fell outside the grid.
+    evaluated: () int32 candidates whose metrics were computed in full (all of them unless
+      :mod:`ftm_jax.maps.pruning` skipped some).
   """
   score: jnp.ndarray
   q: jnp.ndarray
@@ -44,20 +46,24 @@ class VoxelState(NamedTuple):
   counts: jnp.ndarray
   r_max: jnp.ndarray
   outside: jnp.ndarray
+  evaluated: jnp.ndarray
 
 
 def init_state(size: int, m: int, r: int, dtype) -> VoxelState:
   """The empty state of a grid of ``size`` voxels, m joints, r directions."""
   z = lambda *s: jnp.zeros((size, *s), dtype)
   return VoxelState(jnp.full((size,), -1.0, dtype), z(m), z(), z(), z(), z(r),
-                    jnp.zeros((size,), jnp.int32), jnp.zeros((), dtype), jnp.zeros((), jnp.int32))
+                    jnp.zeros((size,), jnp.int32), jnp.zeros((), dtype), jnp.zeros((), jnp.int32),
+                    jnp.zeros((), jnp.int32))
 
 
-def update_state(state: VoxelState, flat, valid, q, a: composite.Assessment) -> VoxelState:
+def update_state(state: VoxelState, flat, valid, q, a: composite.Assessment, *,
+                 count: bool = True) -> VoxelState:
   """Fold a chunk of B candidates into the per-voxel best (ties: the earliest candidate).
 
   The winners are scattered into the carried state (O(B) per field); the only per-chunk O(V) work is
-  one integer buffer for the tie-break.
+  one integer buffer for the tie-break. Folding the candidates of a chunk in several consecutive
+  parts, in order, gives the same state.
 
   Args:
     state: the running state.
@@ -65,6 +71,8 @@ def update_state(state: VoxelState, flat, valid, q, a: composite.Assessment) -> 
     valid: (B,) candidates to fold in (tip on the grid, and any other condition of the caller).
     q: (B, m) configurations.
     a: their :class:`~ftm_jax.metrics.composite.Assessment` (leading batch B).
+    count: add the valid candidates to ``counts`` (False: the caller counts them with
+      :func:`count_candidates`, e.g. when only some of them are folded in).
 
   Returns:
     The new state (``r_max`` and ``outside`` unchanged: see :func:`account`).
@@ -91,16 +99,24 @@ def update_state(state: VoxelState, flat, valid, q, a: composite.Assessment) -> 
       score=new_score, q=take(state.q, q), fi=take(state.fi, a.fi),
       radius=take(state.radius, a.radius), jli=take(state.jli, a.jli),
       peak_forces=take(state.peak_forces, a.peak_forces),
-      counts=state.counts.at[seg].add(valid.astype(state.counts.dtype), mode="drop"),
-      r_max=state.r_max, outside=state.outside)
+      counts=count_candidates(state, flat, valid).counts if count else state.counts,
+      r_max=state.r_max, outside=state.outside, evaluated=state.evaluated)
 
 
-def account(state: VoxelState, radius, counted, missed) -> VoxelState:
-  """``R_max`` over the ``counted`` candidates' radii, and the count of ``missed`` ones (tips off the
-  grid, or IK that did not end in its voxel)."""
+def count_candidates(state: VoxelState, flat, valid) -> VoxelState:
+  """Add the ``valid`` candidates (B,) to the ``counts`` of their voxels ``flat`` (B,)."""
+  seg = jnp.where(valid, flat, state.counts.shape[0])
+  return state._replace(
+      counts=state.counts.at[seg].add(valid.astype(state.counts.dtype), mode="drop"))
+
+
+def account(state: VoxelState, radius, counted, missed, evaluated=0) -> VoxelState:
+  """``R_max`` over the ``counted`` candidates' radii, the count of ``missed`` ones (tips off the
+  grid, or IK that did not end in its voxel), and ``evaluated`` more candidates evaluated in full."""
   return state._replace(
       r_max=jnp.maximum(state.r_max, jnp.max(jnp.where(counted, radius, 0.0))),
-      outside=state.outside + jnp.sum(missed, dtype=jnp.int32))
+      outside=state.outside + jnp.sum(missed, dtype=jnp.int32),
+      evaluated=state.evaluated + jnp.asarray(evaluated, jnp.int32))
 
 
 def combine_states(st: VoxelState, axis: str) -> VoxelState:
@@ -119,7 +135,8 @@ def combine_states(st: VoxelState, axis: str) -> VoxelState:
   return VoxelState(score=best, q=pick(st.q), fi=pick(st.fi), radius=pick(st.radius),
                     jli=pick(st.jli), peak_forces=pick(st.peak_forces),
                     counts=jax.lax.psum(st.counts, axis), r_max=jax.lax.pmax(st.r_max, axis),
-                    outside=jax.lax.psum(st.outside, axis))
+                    outside=jax.lax.psum(st.outside, axis),
+                    evaluated=jax.lax.psum(st.evaluated, axis))
 
 
 def replicate(tree, devices):
@@ -149,41 +166,43 @@ def replicate(tree, devices):
   return jax.tree.map(put, tree)
 
 
-def run_chunks(make_body, env, states, n_chunks: int, devices=None, *, remat: bool = False):
+def run_chunks(make_body, env, states, n_chunks: int, devices=None, *, remat: bool = False,
+               extra=()):
   """``lax.scan`` of ``make_body(*env)`` over chunk indices 0..n_chunks-1, on one device or split
   into contiguous blocks over ``devices`` with ``shard_map`` and merged by :func:`combine_states`.
 
   Args:
-    make_body: ``make_body(*env) -> body(states, chunk_index) -> (states, None)``.
+    make_body: ``make_body(*env) -> body((states, extra), chunk_index) -> ((states, extra), None)``.
     env: tuple of arrays/pytrees the body needs (replicated on every device).
     states: initial per-finger states (a tuple of :class:`VoxelState`).
     n_chunks: number of chunks.
     devices: None or a list of devices; more than one shards the chunks over a 1-D mesh.
     remat: recompute each chunk in the backward pass (``jax.checkpoint``): the gradient's memory is
       then that of one chunk, not of every candidate.
+    extra: any other carry of the body (per device; not returned).
 
   Returns:
     The final states (replicated).
   """
-  def scan(env, states, ids):
+  def scan(env, states, extra, ids):
     body = make_body(*env)
-    out, _ = jax.lax.scan(jax.checkpoint(body) if remat else body, states, ids)
+    (out, _), _ = jax.lax.scan(jax.checkpoint(body) if remat else body, (states, extra), ids)
     return out
 
   if not devices or len(devices) == 1:
-    return scan(env, states, jnp.arange(n_chunks))
+    return scan(env, states, extra, jnp.arange(n_chunks))
   from jax.sharding import Mesh, PartitionSpec as P
   nd = len(devices)
   per = math.ceil(n_chunks / nd)
   ids = jnp.arange(nd * per).reshape(nd, per)  # device d: chunks d*per .. (d+1)*per-1
   mesh = Mesh(np.asarray(devices), ("d",))
 
-  def local(env, states, ids):
-    return tuple(combine_states(st, "d") for st in scan(env, states, ids[0]))
+  def local(env, states, extra, ids):
+    return tuple(combine_states(st, "d") for st in scan(env, states, extra, ids[0]))
 
-  fn = jax.shard_map(local, mesh=mesh, in_specs=(P(), P(), P("d")), out_specs=P(),
+  fn = jax.shard_map(local, mesh=mesh, in_specs=(P(), P(), P(), P("d")), out_specs=P(),
                      check_vma=False)
-  return fn(env, states, ids)
+  return fn(env, states, extra, ids)
 
 
 def finish(state: VoxelState, r_ref):

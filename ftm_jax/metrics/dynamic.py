@@ -34,9 +34,15 @@ def acceleration_radius_batched(jac, mass, coupling, f_min, f_max, *, bias=None)
   References:
     Li et al. 2024, eqs. 19-20.
   """
+  return zt.inscribed_radius(zt.facets(acceleration_zonotope(jac, mass, coupling, f_min, f_max,
+                                                             bias=bias)))
+
+
+def acceleration_zonotope(jac, mass, coupling, f_min, f_max, *, bias=None) -> zt.Zonotope:
+  """``P_acc = J M^{-1} P_tau`` (eq. 19) in R^3 for a trailing batch; arguments as in
+  :func:`acceleration_radius_batched`."""
   p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
-  p_acc = zt.linear_image(acceleration_map(jac, mass), p_tau)
-  return zt.inscribed_radius(zt.facets(p_acc))
+  return zt.linear_image(acceleration_map(jac, mass), p_tau)
 
 
 def check_inputs(jac, mass, coupling, bias=None):

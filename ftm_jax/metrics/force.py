@@ -21,6 +21,8 @@ References:
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import chex
 import jax.numpy as jnp
 
@@ -79,15 +81,8 @@ def peak_forces_batched(jac, coupling, f_min, f_max, directions, *, model="proje
     Li et al. 2024, eqs. 14 and 17.
   """
   if model == "projection":
-    # P = J^{+T} P_tau = R^{-1} W with W = Q^T P_tau (J^T = Q R), and z d in P iff z (R d) in W.
-    # Shooting along R d in W keeps the error at ~cond(J) eps; the facets of J^{+T} P_tau itself
-    # (generators nearly parallel when J is near-singular) would lose ~cond(J)^2 eps.
-    qt, r, ok = linalg.thin_qr(jac)
-    p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
-    h = zt.facets(zt.linear_image(qt, p_tau), lower_rank=lower_rank)
-    rays = zt.ray_lengths(h, linalg.matmul(directions, linalg.transpose(r)),  # rows R d_i
-                          lower_rank=lower_rank)
-    hit = rays.hit & ok[None]
+    return projected_peak_forces(projected_force_set(jac, coupling, f_min, f_max, directions,
+                                                     bias), lower_rank=lower_rank)
   elif model == "equilibrium":
     if jnp.ndim(coupling) > 2:  # P_tau changes with the configuration
       h = zt.facets(zt.box_zonotope(coupling, f_min, f_max, bias),
@@ -111,6 +106,41 @@ def peak_forces_batched(jac, coupling, f_min, f_max, directions, *, model="proje
     hit = rays.hit & (u2 > 10.0 * eps * (tr[None] / 3.0) * d2)
   else:
     raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+  return jnp.where(hit, rays.length, 0.0), hit
+
+
+class ProjectedForceSet(NamedTuple):
+  """The projection model's force set in the frame of ``J^T = Q R`` (eq. 14), trailing batch.
+
+  ``P = J^{+T} P_tau = R^{-1} W`` with ``W = Q^T P_tau``, and ``z d`` is in P iff ``z (R d)`` is in
+  W. Shooting along ``R d`` in W keeps the error at ~cond(J) eps; the facets of ``J^{+T} P_tau``
+  itself (generators nearly parallel when J is near-singular) would lose ~cond(J)^2 eps.
+
+  Attributes:
+    zonotope: W (centre (3, *batch), generators (3, n, *batch)).
+    rays: (r, 3, *batch) the rows ``R d_i``.
+    ok: (*batch) False where ``J J^T`` is singular to working precision.
+  """
+  zonotope: zt.Zonotope
+  rays: jnp.ndarray
+  ok: jnp.ndarray
+
+
+def projected_force_set(jac, coupling, f_min, f_max, directions, bias=None) -> ProjectedForceSet:
+  """:class:`ProjectedForceSet` of Jacobians (3, m, *batch) (eq. 14); arguments as in
+  :func:`peak_forces_batched`."""
+  qt, r, ok = linalg.thin_qr(jac)
+  p_tau = zt.box_zonotope(coupling, f_min, f_max, bias)
+  return ProjectedForceSet(zt.linear_image(qt, p_tau),
+                           linalg.matmul(directions, linalg.transpose(r)), ok)
+
+
+def projected_peak_forces(s: ProjectedForceSet, *, lower_rank: bool = False):
+  """Exact peak forces ``(forces (r, *batch), hit (r, *batch))`` along each direction of a
+  :class:`ProjectedForceSet`: ray shooting along ``R d_i`` in W's facets (eqs. 14, 17)."""
+  h = zt.facets(s.zonotope, lower_rank=lower_rank)
+  rays = zt.ray_lengths(h, s.rays, lower_rank=lower_rank)
+  hit = rays.hit & s.ok[None]
   return jnp.where(hit, rays.length, 0.0), hit
 
 
