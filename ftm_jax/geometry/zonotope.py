@@ -406,9 +406,11 @@ class Ray(NamedTuple):
   """
   length: jnp.ndarray
   hit: jnp.ndarray
+  facet: jnp.ndarray | None = None
 
 
-def ray_lengths(h: HalfSpaces, directions: jnp.ndarray, *, lower_rank: bool = False) -> Ray:
+def ray_lengths(h: HalfSpaces, directions: jnp.ndarray, *, lower_rank: bool = False,
+                binding: bool = False) -> Ray:
   """Ray shooting from the origin along each row of ``directions`` (r, d): the largest z >= 0 with
   ``z * d`` in the polytope.
 
@@ -425,8 +427,11 @@ def ray_lengths(h: HalfSpaces, directions: jnp.ndarray, *, lower_rank: bool = Fa
       for rounding, and a ray in such a plane is parallel to it but for rounding; both are decided
       to ``1000 eps`` relative (``100 eps`` of the direction's length for parallel).
 
+    binding: also return, per ray, the row of ``h`` whose half-space bounds it (``facet``).
+
   Returns:
-    A :class:`Ray` with (r, *batch) ``length`` and ``hit``.
+    A :class:`Ray` with (r, *batch) ``length`` and ``hit`` (and int32 ``facet`` with ``binding``;
+    meaningful where ``hit``).
   """
   nb = max(h.normals.ndim - 2, jnp.ndim(directions) - 2)
   if h.offsets.shape[0] == 0:  # no half-space: nothing bounds a ray
@@ -451,7 +456,8 @@ def ray_lengths(h: HalfSpaces, directions: jnp.ndarray, *, lower_rank: bool = Fa
     ahead, behind, level = valid & (ad > 0), valid & (ad < 0), valid & (ad == 0)
     level_ok = jnp.all(jnp.where(level, off >= 0, True), axis=1)
   inf = jnp.asarray(jnp.inf, ad.dtype)
-  upper = jnp.min(jnp.where(ahead, off / jnp.where(ahead, ad, 1.0), inf), axis=1)
+  bound = jnp.where(ahead, off / jnp.where(ahead, ad, 1.0), inf)  # (r, K, *batch)
+  upper = jnp.min(bound, axis=1)
   lower = jnp.max(jnp.where(behind, off / jnp.where(behind, ad, 1.0), -inf), axis=1)
   lower = jnp.maximum(lower, 0.0)
   if lower_rank:
@@ -459,7 +465,8 @@ def ray_lengths(h: HalfSpaces, directions: jnp.ndarray, *, lower_rank: bool = Fa
     lower = lower - jnp.where(jnp.isfinite(slack), slack, 0.0)
   hit = jnp.isfinite(upper) & (upper >= lower) & level_ok
   length = jnp.where(hit, jnp.where(jnp.isfinite(upper), jnp.maximum(upper, 0.0), 0.0), 0.0)
-  return Ray(length, hit)
+  facet = jnp.argmin(bound, axis=1).astype(jnp.int32) if binding else None
+  return Ray(length, hit, facet)
 
 
 def ray_length(h: HalfSpaces, direction: jnp.ndarray) -> Ray:

@@ -10,8 +10,9 @@ their R cannot raise ``R_max``. So the selected map, ``R_max`` and the counts ar
 evaluation (:func:`ftm_jax.maps.selection.update_state`).
 
 The survivors are gathered and evaluated in pieces of a fixed size inside a ``lax.while_loop``, as
-many pieces as needed. The facets used for the bounds are those of the generator pairs that have
-bound the exact metrics most often so far in the map (:class:`Binding`, carried through the chunks).
+many pieces as needed. The facets used for the bounds are those of the generator pairs that bound
+the exact metrics most often among the first candidates evaluated in full (:class:`Binding`,
+carried through the chunks).
 
 Not differentiable (the loop's trip count depends on the data): the design objectives use the full
 evaluation.
@@ -39,10 +40,10 @@ class PruneSettings(NamedTuple):
     force_pairs: generator pairs of the force zonotope W used for the FI bound.
     acc_pairs: generator pairs of ``P_acc`` used for the R bound.
     pieces: a chunk's survivors are evaluated in pieces of ``ceil(chunk / pieces)`` candidates.
-    learn: the binding pairs are counted until this many configurations have been evaluated in
-      full (then the choice of pairs stays; counting costs about a quarter of the exact metrics).
+    learn: the binding pairs are counted until this many candidates have been evaluated in full
+      (the first chunk, by default); the choice of pairs then stays.
   """
-  force_pairs: int = 6
+  force_pairs: int = 10
   acc_pairs: int = 4
   pieces: int = 8
   learn: int = 16384

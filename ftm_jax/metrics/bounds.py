@@ -147,28 +147,21 @@ def exact(p: Prepared, weights, *, binding: bool = True) -> Exact:
   Args:
     p: the zonotopes.
     weights: (r,) the directions' weights.
-    binding: find the binding pairs (about a quarter of the cost); False leaves them 0.
+    binding: find the binding pairs; False leaves them 0 (on a CPU, finding them costs about a
+      quarter of the metrics inside the map's loop).
 
   Returns:
     An :class:`Exact`.
   """
-  z, hit = force.projected_peak_forces(p.force)
+  z, hit, *force_row = force.projected_peak_forces(p.force, binding=binding)
   h_acc = zt.facets(p.acc)
   radius = zt.inscribed_radius(h_acc)
   fi = force.weighted_mean(z, weights)
   if not binding:
-    zero = jnp.zeros(radius.shape, jnp.int32)
-    return Exact(z, hit, fi, radius, jnp.zeros(z.shape, jnp.int32), zero)
-  n_pairs = h_acc.offsets.shape[0] // 2
+    return Exact(z, hit, fi, radius, jnp.zeros(z.shape, jnp.int32),
+                 jnp.zeros(radius.shape, jnp.int32))
   inf = jnp.asarray(jnp.inf, radius.dtype)
   acc_row = jnp.argmin(jnp.where(h_acc.valid, h_acc.offsets, inf), axis=0)
-  h_w = zt.facets(p.force.zonotope)
-  nb = h_w.normals.ndim - 2
-  dirs = linalg.pad_batch(p.force.rays, 2, nb)
-  ad = linalg.sum_leading(jnp.stack([dirs[:, None, c] * h_w.normals[None, :, c]
-                                     for c in range(3)]))  # (r, K, *batch)
-  ahead = h_w.valid[None] & (ad > 0)
-  ratio = jnp.where(ahead, h_w.offsets[None] / jnp.where(ahead, ad, 1.0), inf)
-  force_row = jnp.argmin(ratio, axis=1)
-  return Exact(z, hit, fi, radius, (force_row % n_pairs).astype(jnp.int32),
+  n_pairs = h_acc.offsets.shape[0] // 2
+  return Exact(z, hit, fi, radius, (force_row[0] % n_pairs).astype(jnp.int32),
                (acc_row % n_pairs).astype(jnp.int32))

@@ -135,13 +135,20 @@ def projected_force_set(jac, coupling, f_min, f_max, directions, bias=None) -> P
                            linalg.matmul(directions, linalg.transpose(r)), ok)
 
 
-def projected_peak_forces(s: ProjectedForceSet, *, lower_rank: bool = False):
-  """Exact peak forces ``(forces (r, *batch), hit (r, *batch))`` along each direction of a
-  :class:`ProjectedForceSet`: ray shooting along ``R d_i`` in W's facets (eqs. 14, 17)."""
+def projected_peak_forces(s: ProjectedForceSet, *, lower_rank: bool = False,
+                          binding: bool = False):
+  """Exact peak forces along each direction of a :class:`ProjectedForceSet`: ray shooting along
+  ``R d_i`` in W's facets (eqs. 14, 17).
+
+  Returns:
+    ``(forces (r, *batch), hit (r, *batch))``, and with ``binding`` also the (r, *batch) row of
+    :func:`ftm_jax.geometry.zonotope.facets` of W that bounds each force.
+  """
   h = zt.facets(s.zonotope, lower_rank=lower_rank)
-  rays = zt.ray_lengths(h, s.rays, lower_rank=lower_rank)
+  rays = zt.ray_lengths(h, s.rays, lower_rank=lower_rank, binding=binding)
   hit = rays.hit & s.ok[None]
-  return jnp.where(hit, rays.length, 0.0), hit
+  out = jnp.where(hit, rays.length, 0.0), hit
+  return out + (rays.facet,) if binding else out
 
 
 def weighted_mean(values, weights):
