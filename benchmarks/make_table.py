@@ -139,7 +139,8 @@ def _cases(doc: dict) -> list[dict]:
       k = c.get("case") or {}
       fl = k.get("fingers")
       who = "whole hand" if fl == "all" else "+".join(fl or ["?"])
-      return f"ftm_jax/{k.get('method', '?')} {who}, chunk {k.get('chunk', '?')}"
+      full = ", no pruning" if k.get("prune") is False else ""
+      return f"ftm_jax/{k.get('method', '?')} {who}, chunk {k.get('chunk', '?')}{full}"
     cases = [dict(c, name=label(c)) if str(c.get("name", "")).startswith("ftm_jax") else c
              for c in cases]
   if bench == "grasp" and isinstance(doc.get("headline"), dict):

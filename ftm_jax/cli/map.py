@@ -58,6 +58,9 @@ def add_parser(sub) -> None:
   m.add_argument("--refine", type=common.REFINE, default=0, metavar="K",
                  help="nullspace refinement of every voxel's best candidate: K gradient steps "
                  "(default 0: off)")
+  m.add_argument("--prune", choices=("auto", "on", "off"), default="auto",
+                 help="skip the full metrics of candidates that cannot change the map (exact: the "
+                      "same map); auto: on for the CPU, off for accelerators (default: auto)")
   m.add_argument("--out", default="out/map", type=common.PathArg("out_dir", "an output directory"),
                  help="output directory (default out/map)")
   m.add_argument("--no-plot", action="store_true")
@@ -164,7 +167,8 @@ def _build(args) -> int:
       maps = build_map(hand, names, voxel_size=args.voxel_size, candidates=args.candidates,
                        method=args.method, key=common.seed_key(args.seed),
                        chunk_size=args.chunk_size, model=args.model, gravity=args.gravity,
-                       progress=bar, refine=args.refine, devices=devices)
+                       progress=bar, refine=args.refine, devices=devices,
+                       prune={"auto": None, "on": True, "off": False}[args.prune])
     wall = time.perf_counter() - t0
     if not writer:
       print(f"process {rank} of {size}: done in {wall:.1f} s (process 0 writes the outputs)")
@@ -178,7 +182,7 @@ def _build(args) -> int:
                "method": args.method, "candidates": args.candidates, "seed": args.seed,
                "device": jax.default_backend(), "processes": size,
                "devices": 1 if devices is None else len(devices),
-               "compile_seconds": meta["compile_seconds"],
+               "pruned": meta["pruned"], "compile_seconds": meta["compile_seconds"],
                "run_seconds": meta["run_seconds"], "fingers": rows}
     files.write_text(staged.stage("summary.json"), json.dumps(summary, indent=2))
     if not args.no_plot:

@@ -96,6 +96,7 @@ def test_map_writes_maps_summary_and_pictures(mapped, shadow):
   assert summary["voxel_size_m"] == VOXEL and summary["candidates"] == CANDIDATES
   assert [r["finger"] for r in summary["fingers"]] == ["index"]
   assert summary["fingers"][0]["voxels"] == m.num_reachable
+  assert summary["pruned"] == ["index"]  # --prune auto on the CPU
 
 
 def test_map_equals_the_library_map(mapped, shadow):
@@ -146,6 +147,12 @@ def test_map_malformed_toml(tmp_path):
 def test_map_unknown_finger(session_hand, tmp_path):
   rc, _, stderr = run(MAP_ARGS[:4] + ["index,pinky", "--out", str(tmp_path / "o")])
   assert_usage_error(rc, stderr, "pinky", "thumb")
+  assert not (tmp_path / "o").exists()
+
+
+def test_map_bad_prune_value(session_hand, tmp_path):
+  rc, _, stderr = run(MAP_ARGS + ["--prune", "maybe", "--out", str(tmp_path / "o")])
+  assert_usage_error(rc, stderr, "--prune", "'auto', 'on', 'off'")
   assert not (tmp_path / "o").exists()
 
 
