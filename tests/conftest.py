@@ -65,7 +65,7 @@ def make_tiny_map(finger="index", joints=("FFJ4", "FFJ3", "FFJ2", "FFJ1"), *, sh
   meta = {"hand": "shadow", "hand_source": str(spec), "hand_spec": spec.read_text(encoding="utf-8"),
           "method": "sample", "candidates": 1000, "evaluated": 1000, "model": "projection",
           "gravity": False, "voxel_size": voxel_size, "dtype": "float32", "seconds": 0.5,
-          "compile_seconds": 0.25, "run_seconds": 0.25}
+          "compile_seconds": 0.25, "run_seconds": 0.25, "pruned": [], "evaluated_in_full": 1000}
   return FtmMap(finger=finger, joint_names=tuple(joints),
                 grid=Grid(origin=np.asarray(origin, np.float64), voxel_size=voxel_size,
                           shape=tuple(shape)),
