@@ -41,7 +41,7 @@ class PruneSettings(NamedTuple):
     acc_pairs: generator pairs of ``P_acc`` used for the R bound.
     pieces: a chunk's survivors are evaluated in pieces of ``ceil(chunk / pieces)`` candidates.
     learn: the binding pairs are counted until this many candidates have been evaluated in full
-      (the first chunk, by default); the choice of pairs then stays.
+      (one chunk of the CPU default size); the choice of pairs then stays.
   """
   force_pairs: int = 10
   acc_pairs: int = 4
