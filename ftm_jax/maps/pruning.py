@@ -28,7 +28,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ftm_jax.geometry import linalg
 from ftm_jax.maps import selection
 from ftm_jax.metrics import bounds, composite, joint_limits
 
@@ -101,7 +100,7 @@ def fold(state: selection.VoxelState, binding: Binding, spec, q, jac, mass, bias
   dt = jac.dtype
   move = lambda x: None if x is None else jnp.moveaxis(x, 0, -1)
   prep = bounds.prepare(spec, move(jac), move(mass), move(bias))
-  jli = linalg.prod_leading(joint_limits.joint_penalty(move(q), spec.q_min, spec.q_max))
+  jli = joint_limits.joint_limit_index_batched(move(q), spec.q_min, spec.q_max)
   table = bounds.pairs(spec.num_tendons)
   fi_ub, r_ub = bounds.upper_bounds(prep, spec.weights, _chosen(binding.force, settings.force_pairs,
                                                                 table),

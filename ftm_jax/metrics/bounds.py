@@ -110,8 +110,7 @@ def _mean(values, weights):
   """:func:`ftm_jax.metrics.force.weighted_mean` of bounds that may be ``+inf``: a direction with
   weight 0 adds 0."""
   w = linalg.pad_batch(linalg.as_float(weights), 1, jnp.ndim(values) - 1)
-  terms = jnp.where(w > 0, w * jnp.where(w > 0, values, 0.0), 0.0)
-  return linalg.sum_leading(terms) / jnp.sum(weights, axis=0)
+  return force.weighted_mean(jnp.where(w > 0, values, 0.0), weights)
 
 
 def upper_bounds(p: Prepared, weights, force_pairs, acc_pairs):

@@ -11,7 +11,6 @@ from typing import NamedTuple
 import chex
 import jax.numpy as jnp
 
-from ftm_jax.geometry import linalg
 from ftm_jax.metrics import force, front, joint_limits
 from ftm_jax.metrics.spec import FingerSpec
 
@@ -91,7 +90,7 @@ def _assess_trailing(spec, jac, mass, q, bias, model, coupling=None):
                                       constraints=spec.constraints, lower_rank=lower_rank)
   radius = front.acceleration_radius_trailing(jac, mass, c, spec.f_min, spec.f_max, bias=bias,
                                               constraints=spec.constraints)
-  jli = linalg.prod_leading(joint_limits.joint_penalty(jnp.asarray(q, dt), spec.q_min, spec.q_max))
+  jli = joint_limits.joint_limit_index_batched(jnp.asarray(q, dt), spec.q_min, spec.q_max)
   return Assessment(z, hit, force.weighted_mean(z, spec.weights), radius, jli)
 
 

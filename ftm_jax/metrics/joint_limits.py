@@ -47,4 +47,9 @@ def joint_limit_index(q, q_min, q_max):
     Li et al. 2024, eq. 23.
   """
   chex.assert_rank(q, 1)
+  return joint_limit_index_batched(q, q_min, q_max)
+
+
+def joint_limit_index_batched(q, q_min, q_max):
+  """:func:`joint_limit_index` of a trailing batch: q (m, *batch), limits (m,); returns (*batch)."""
   return linalg.prod_leading(joint_penalty(q, q_min, q_max))
