@@ -2,7 +2,9 @@
 sweep whether it runs alone or as one of N processes (FTM_JAX_COORDINATOR, FTM_JAX_NUM_PROCESSES,
 FTM_JAX_PROCESS_ID in the environment). Process 0 saves every result to the .npz named by argv[1].
 
-Usage: python distributed_worker.py OUT.npz
+Usage: python distributed_worker.py OUT.npz [--no-hand]
+
+``--no-hand``: without the whole hand's map (the index finger's map and the sweep only).
 """
 
 import sys
@@ -17,7 +19,7 @@ SWEEP = dict(candidates=4096, chunk_size=2048, batch=1)  # batching: tests/desig
 FIELDS = ("reachable", "counts", "q", "jli", "fi", "peak_forces", "radius", "dmi", "ftm")
 
 
-def main(out: str) -> None:
+def main(out: str, whole_hand: bool = True) -> None:
   c = distributed.cluster()
   if c is not None:
     distributed.initialize(c)
@@ -33,8 +35,9 @@ def main(out: str) -> None:
   key = jax.random.key(7)
   res = {"processes": jax.process_count(), "devices": len(jax.devices())}
   one = build_map(hand, "index", key=key, devices=devices, **SETTINGS)
-  built = [("finger", {"index": one}),
-           ("hand", build_map(hand, None, key=key, devices=devices, **SETTINGS))]
+  built = [("finger", {"index": one})]
+  if whole_hand:
+    built.append(("hand", build_map(hand, None, key=key, devices=devices, **SETTINGS)))
   for tag, maps in built:
     for n, m in maps.items():
       for f in FIELDS:
@@ -64,4 +67,4 @@ def main(out: str) -> None:
 
 
 if __name__ == "__main__":
-  main(sys.argv[1])
+  main(sys.argv[1], "--no-hand" not in sys.argv[2:])

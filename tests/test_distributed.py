@@ -6,9 +6,10 @@ scores, to 1e-6 of the field's largest value (seen: ~2e-7 in float32).
 
 Each run is ``tests/distributed_worker.py`` (a single finger's map, the whole hand's map, a sweep of
 5 designs over 1, 2 or 4 processes). The one-process reference runs with four local devices, so it
-also checks ``build_map(devices=...)`` over the devices of one process. Both the 2- and the
-4-process runs cover all three (the 4-process run compiles the whole-hand program in each of 4
-processes on this 2-core machine: ~160 s).
+also checks ``build_map(devices=...)`` over the devices of one process. The 2-process run covers
+all three; the 4-process run the finger's map and the sweep (the same candidate count split four
+ways, unevenly: 3 * 4096 + 123), not the whole hand, whose program compiled in each of 4 processes
+on this 2-core machine took ~100 of the run's ~160 s.
 """
 
 from __future__ import annotations
@@ -39,11 +40,12 @@ def _env(**extra) -> dict:
   return env
 
 
-def _run(out: Path, processes: int, **extra) -> np.lib.npyio.NpzFile:
-  """Run the worker as ``processes`` processes (each pinned to one of this machine's cores, in
-  turn) and return process 0's results."""
+def _run(out: Path, processes: int, *args: str, **extra) -> np.lib.npyio.NpzFile:
+  """Run the worker (with ``args``) as ``processes`` processes (each pinned to one of this
+  machine's cores, in turn) and return process 0's results."""
   if processes == 1:
-    res = subprocess.run([sys.executable, str(WORKER), str(out)], capture_output=True, text=True,
+    res = subprocess.run([sys.executable, str(WORKER), str(out), *args], capture_output=True,
+                         text=True,
                          env=_env(XLA_FLAGS=XLA_FLAGS + " --xla_force_host_platform_device_count=4",
                                   **extra), timeout=600)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-4000:]
@@ -56,8 +58,8 @@ def _run(out: Path, processes: int, **extra) -> np.lib.npyio.NpzFile:
                FTM_JAX_NUM_PROCESSES=str(processes), FTM_JAX_PROCESS_ID=str(i),
                FTM_JAX_TIMEOUT="120", **extra)
     core = {cores[i % len(cores)]}
-    procs.append(subprocess.Popen([sys.executable, str(WORKER), str(out)], env=env, text=True,
-                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    procs.append(subprocess.Popen([sys.executable, str(WORKER), str(out), *args], env=env,
+                                  text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                   preexec_fn=lambda c=core: os.sched_setaffinity(0, c)))
   outs = [p.communicate(timeout=600) for p in procs]
   for i, (p, (o, e)) in enumerate(zip(procs, outs)):
@@ -99,11 +101,13 @@ def test_reference_is_not_trivial_and_local_devices_agree(reference):
   assert _differences(reference, "hand", reference, "devices") == []
 
 
-@pytest.mark.parametrize("processes", [2, 4])
-def test_processes_give_the_one_process_results(reference, tmp_path, processes):
-  res = _run(tmp_path / "r.npz", processes)
+@pytest.mark.parametrize("processes,parts", [(2, ("finger", "hand", "sweep")),
+                                             (4, ("finger", "sweep"))])
+def test_processes_give_the_one_process_results(reference, tmp_path, processes, parts):
+  res = _run(tmp_path / "r.npz", processes, *(() if "hand" in parts else ("--no-hand",)))
   assert int(res["processes"]) == processes and int(res["devices"]) == processes
-  bad = [d for p in ("finger", "hand", "sweep") for d in _differences(reference, p, res, p)]
+  assert ("hand" in parts) == any(k.startswith("hand.") for k in res.files)
+  bad = [d for p in parts for d in _differences(reference, p, res, p)]
   assert bad == []
 
 
