@@ -17,8 +17,16 @@ its J1/J2 tendons are fixed tendons, so C(q) is constant and both maps must be e
 Tetheria Aero Hand (``assets/examples/tetheria_aero_hand.toml``: spatial tendons wrapping cylinders
 with side sites, tendon springs, equality-coupled joints).
 
+A ``stages`` case per hand splits the MJX pass of the C(q) map: one chunk of ``--chunk`` whole-hand
+configurations (uniform in the joint ranges, seed ``--seed``), each cumulative prefix of the pass
+(``kinematics``, ``com_pos``, tendon lengths, ``ten_J``, ``passive``, ``crb`` + ``full_m``) jitted
+alone and timed (best of the repeats); each stage's cost is the difference to the prefix before it.
+
 Throughput is finger-candidates per second of the compiled map program (``run_seconds``), median over
-the repeats after a first (compiling) call.
+the repeats after a first (compiling) call. Both cases evaluate every candidate in full
+(``prune=False``): the exact pruning (``ftm_jax.maps.pruning``) applies to constant C only, so
+with the CPU's default it would speed up the frozen-C baseline and not the C(q) map, and the ratio
+would no longer be the cost of C(q).
 """
 
 from __future__ import annotations
@@ -50,7 +58,7 @@ def _map_case(case: dict) -> dict:
     hand = frozen(hand)
   fingers = [f for f in case["fingers"] if f in hand.fingers]
   kw = dict(voxel_size=case["voxel_size"], candidates=case["candidates"],
-            chunk_size=case["chunk"], key=jax.random.key(case["seed"]))
+            chunk_size=case["chunk"], key=jax.random.key(case["seed"]), prune=False)
   t0 = time.perf_counter()
   first = build_map(hand, fingers, **kw)
   first_wall = time.perf_counter() - t0
@@ -75,7 +83,60 @@ def _map_case(case: dict) -> dict:
           "throughput_items_per_s": evaluated / med,
           "throughput_best_items_per_s": evaluated / min(runs),
           "time_per_item_s": med / evaluated, "per_finger": per_finger,
-          "dtype": meta["dtype"], "_memory": memory}
+          "pruned": meta["pruned"], "dtype": meta["dtype"], "_memory": memory}
+
+
+#: The prefixes of the MJX pass the ``stages`` case times, in order.
+STAGES = ("kinematics", "com_pos", "tendon lengths", "ten_J", "passive", "crb + full_m")
+
+
+def _stages_case(case: dict) -> dict:
+  import jax
+  import jax.numpy as jnp
+  from ftm_jax.hand import mjx_import
+  from ftm_jax.hand.kinematics import ten_jacobian
+  from ftm_jax.hand.model import load_hand
+
+  mjx = mjx_import.mjx()
+  hand = load_hand(str(common.ROOT / SPECS[case["spec"]]))
+  m, mx = hand.mj_model, hand.mjx_model
+  lo, hi = m.jnt_range[:, 0], m.jnt_range[:, 1]
+  rng = np.random.default_rng(case["seed"])
+  qpos = jnp.asarray(lo + (hi - lo) * rng.uniform(0.0, 1.0, (case["chunk"], m.nq)), jnp.float32)
+
+  def prefix(upto: int):
+    def one(q):
+      d = mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=q))
+      out = [jnp.sum(d.xpos)]
+      if upto >= 1:
+        d = mjx.com_pos(mx, d)
+        out.append(jnp.sum(d.cdof))
+      if upto >= 2:
+        d = mjx.tendon(mx, d)
+        out.append(jnp.sum(d.ten_length))
+      if upto >= 3:
+        out.append(jnp.sum(ten_jacobian(d)))
+      if upto >= 4:
+        out.append(jnp.sum(mjx.passive(mx, d).qfrc_passive))
+      if upto >= 5:
+        out.append(jnp.sum(mjx.full_m(mx, mjx.crb(mx, d))))
+      return sum(out)  # every stage's output is used, so none is left out of the program
+    return jax.jit(jax.vmap(one))
+
+  rows, before = [], 0.0
+  for i, name in enumerate(STAGES):
+    fn = prefix(i)
+    fn(qpos).block_until_ready()
+    times = []
+    for _ in range(case["repeats"]):
+      t = time.perf_counter()
+      fn(qpos).block_until_ready()
+      times.append(time.perf_counter() - t)
+    best = min(times)
+    rows.append({"stage": name, "cumulative_s": best, "stage_s": best - before})
+    before = best
+  return {"stages": rows, "chunk": case["chunk"], "ntendon": int(m.ntendon),
+          "nwrap": int(m.nwrap), "nv": int(m.nv), "nbody": int(m.nbody)}
 
 
 def frozen(hand):
@@ -92,7 +153,7 @@ def label(case: dict) -> str:
 
 
 def run_case(case: dict) -> dict:
-  return common.dispatch(case, {"map": _map_case})
+  return common.dispatch(case, {"map": _map_case, "stages": _stages_case})
 
 
 def add_arguments(p) -> None:
@@ -109,7 +170,7 @@ def _entry(r: dict) -> dict:
   if "error" in r:
     e["error"] = r["error"]
     return e
-  common.copy_fields(e, r, common.TIMING_FIELDS + ("per_finger", "wall_s", "dtype")
+  common.copy_fields(e, r, common.TIMING_FIELDS + ("per_finger", "wall_s", "dtype", "pruned")
                      + common.WORKER_FIELDS)
   e["fingers"] = r["fingers"]
   e.update(common.peak_memory_fields(r))
@@ -126,8 +187,14 @@ def main(args) -> list:
               repeats=p["repeats"], seed=p["seed"], fingers=p["fingers"])
   cases = [dict(base, spec=h, frozen=fz, label=label(dict(spec=h, frozen=fz)))
            for h in SPECS for fz in (True, False)]
+  cases += [dict(kind="stages", spec=h, chunk=p["chunk"], repeats=p["repeats"], seed=p["seed"],
+                 label=f"stages {h}") for h in SPECS]
   results = common.run_cases(MODULE, cases, x64=False, isolate=not args.quick, timeout_s=3000)
   device = common.device_tag(args, results)
+  stages = {r["case"]["spec"]: {k: r.get(k) for k in ("stages", "chunk", "ntendon", "nwrap", "nv",
+                                                     "nbody", "error")}
+            for r in results if r["case"]["kind"] == "stages"}
+  results = [r for r in results if r["case"]["kind"] == "map"]
   entries = [_entry(r) for r in results]
   by = {e["name"]: e for e in entries}
   timed, baselines, comparisons, headline = [], [], [], {}
@@ -158,5 +225,6 @@ def main(args) -> list:
       "comparison_note": "ratio = C(q) map throughput over the frozen-C map's of the same hand, "
                          "fingers, candidates and seed, measured in this run (ratio < 1: slower)",
       "headline": headline,
+      "stages": stages,
   })
   return [common.write_and_report(NAME, device, "f32", payload, "finger-candidates/s", 28)]
