@@ -5,7 +5,10 @@ would compile them again. With the cache on, XLA's compiled executables are
 written to a directory and a later process with the same program, JAX version and device loads them
 instead of compiling.
 
-The CLI turns it on for every command (:func:`enable`). Library users call
+The CLI turns it on for every command (:func:`enable`). JAX does not write a program that calls back
+into Python (``jax.debug.callback``), so with the cache on the CLI's map progress shows the elapsed
+time from a host thread rather than chunks counted from inside the program
+(:func:`ftm_jax.io.report.progress_for`). Library users call
 ``ftm_jax.compile_cache.enable()`` once (or set JAX's own ``jax_compilation_cache_dir``).
 
 Where: ``$FTM_JAX_COMPILE_CACHE`` if set, else ``$XDG_CACHE_HOME/ftm_jax/xla``, else
@@ -61,3 +64,9 @@ def enable(path: str | os.PathLike | None = None) -> Path | None:
   jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS)
   jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
   return target
+
+
+def active() -> bool:
+  """Whether JAX's persistent compilation cache has a directory in this process (:func:`enable`,
+  or JAX's own ``jax_compilation_cache_dir``)."""
+  return bool(jax.config.jax_compilation_cache_dir)

@@ -1,5 +1,7 @@
-"""The persistent compilation cache (ftm_jax.compile_cache): where it goes, how it is turned off, and
-that a second process loads a program the first one compiled instead of compiling it again."""
+"""The persistent compilation cache (ftm_jax.compile_cache): where it goes, how it is turned off,
+that a second process loads a program the first one compiled instead of compiling it again, and
+that ``ftm-jax map`` with its default progress writes its map program there (JAX leaves out
+programs with a ``jax.debug.callback``, which the chunk progress bar is)."""
 
 import json
 import os
@@ -65,3 +67,16 @@ def test_an_unusable_directory_leaves_the_cache_off(tmp_path):
   blocker = tmp_path / "file"
   blocker.write_text("not a directory")
   assert compile_cache.enable(blocker / "xla") is None
+
+
+def test_the_cli_map_program_goes_into_the_cache(tmp_path):
+  cache = tmp_path / "xla"
+  env = dict(os.environ, **{compile_cache.ENV: str(cache)})
+  args = [sys.executable, "-m", "ftm_jax.cli", "map", "--finger", "index", "--voxel-size", "0.006",
+          "--candidates", "2048", "--no-plot", "--out", str(tmp_path / "m")]
+  res = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+  assert res.returncode == 0, res.stderr[-3000:]
+  names = sorted(p.name.split("-")[0] for p in cache.iterdir())
+  assert "jit_run" in names, names  # the map program, not only the grid-sizing one
+  assert "  building" in res.stderr and "chunks" not in res.stderr  # the elapsed time was shown
+  assert compile_cache.active() is False  # this test process never turned it on

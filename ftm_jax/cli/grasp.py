@@ -92,7 +92,9 @@ def add_parser(sub) -> None:
                  help="output directory (default out/grasp)")
   p.add_argument("--no-plot", action="store_true")
   p.add_argument("--force", action="store_true", help="overwrite existing outputs")
-  p.add_argument("--quiet", action="store_true", help="no progress bar")
+  p.add_argument("--quiet", action="store_true",
+                 help="no progress (else the seconds elapsed; chunks done when the compile cache "
+                      "is off: FTM_JAX_COMPILE_CACHE=off)")
 
 
 def _check_search(optimize_grasp, starts: int, steps: int) -> None:
@@ -147,12 +149,14 @@ def _load(hand, names, src: Path) -> dict:
 
 
 def _build(hand, names, args) -> dict:
-  from ftm_jax.io.report import ProgressBar
+  from ftm_jax import compile_cache
+  from ftm_jax.io.report import progress_for
   from ftm_jax.maps.build import build_map
-  bar = None if args.quiet else ProgressBar("  building maps")
-  maps = build_map(hand, list(names), voxel_size=args.voxel_size or VOXEL_SIZE,
-                   candidates=args.candidates, key=common.seed_key(args.seed), progress=bar)
-  if bar is not None:
+  bar, shown = progress_for("  building maps", quiet=args.quiet, cached=compile_cache.active())
+  with shown:
+    maps = build_map(hand, list(names), voxel_size=args.voxel_size or VOXEL_SIZE,
+                     candidates=args.candidates, key=common.seed_key(args.seed), progress=bar)
+  if not args.quiet:
     print()
   return maps
 

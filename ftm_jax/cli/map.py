@@ -65,7 +65,9 @@ def add_parser(sub) -> None:
                  help="output directory (default out/map)")
   m.add_argument("--no-plot", action="store_true")
   m.add_argument("--force", action="store_true", help="overwrite existing outputs")
-  m.add_argument("--quiet", action="store_true", help="no progress bar")
+  m.add_argument("--quiet", action="store_true",
+                 help="no progress (else the seconds elapsed; chunks done when the compile cache "
+                      "is off: FTM_JAX_COMPILE_CACHE=off)")
   d = m.add_argument_group(
       "several processes", "one map built by several processes (JAX's multi-process runtime); "
       "on a cluster each option may instead come from the environment variable named")
@@ -148,7 +150,8 @@ def _build(args) -> int:
   writer = rank == 0
   transaction = common.prepare_outputs(out, outputs, args.force) if writer else None
 
-  from ftm_jax.io.report import ProgressBar, summary_table
+  from ftm_jax import compile_cache
+  from ftm_jax.io.report import progress_for, summary_table
   from ftm_jax.maps.build import CoverageWarning, build_map
 
   devices = jax.devices() if size > 1 else None
@@ -160,9 +163,10 @@ def _build(args) -> int:
   staging = common.transaction(transaction) if writer else contextlib.nullcontext()
   with staging as staged:
     # every process must compile the same program: no progress callback in a multi-process run
-    bar = None if args.quiet or size > 1 else ProgressBar("  building")
+    bar, shown = progress_for("  building", quiet=args.quiet or size > 1,
+                              cached=compile_cache.active())
     t0 = time.perf_counter()
-    with warnings.catch_warnings():  # thin coverage is reported below the summary table
+    with warnings.catch_warnings(), shown:  # thin coverage is reported below the summary table
       warnings.simplefilter("ignore", CoverageWarning)
       maps = build_map(hand, names, voxel_size=args.voxel_size, candidates=args.candidates,
                        method=args.method, key=common.seed_key(args.seed),

@@ -1,8 +1,11 @@
-"""Plain-text reports: the per-finger summary table and a terminal progress bar."""
+"""Plain-text reports: the per-finger summary table and terminal progress (a chunk bar, or the
+elapsed time)."""
 
 from __future__ import annotations
 
+import contextlib
 import sys
+import threading
 import time
 
 
@@ -47,3 +50,46 @@ class ProgressBar:
     if done >= total:
       self.stream.write("\n")
     self.stream.flush()
+
+
+@contextlib.contextmanager
+def elapsed_time(label: str = "", interval: float = 0.5, stream=None):
+  """Show ``label`` and the seconds elapsed on one stderr line, refreshed every ``interval`` s by a
+  host thread, while the ``with`` block runs (a final line on exit).
+
+  The progress for a compiled call that carries no callback of its own (one with a
+  ``jax.debug.callback`` is not written to JAX's persistent compilation cache): it counts the
+  compile and the run together.
+  """
+  stream = stream or sys.stderr
+  start, stop = time.perf_counter(), threading.Event()
+
+  def show():
+    stream.write(f"\r{label} {time.perf_counter() - start:6.1f} s")
+    stream.flush()
+
+  def tick():
+    while not stop.wait(interval):
+      show()
+  thread = threading.Thread(target=tick, daemon=True)
+  thread.start()
+  try:
+    yield
+  finally:
+    stop.set()
+    thread.join()
+    show()
+    stream.write("\n")
+    stream.flush()
+
+
+def progress_for(label: str, *, quiet: bool, cached: bool):
+  """A command's progress: ``(callback, context)`` for ``build_map(progress=callback)`` inside
+  ``with context:``. Nothing when ``quiet``; the elapsed time (:func:`elapsed_time`) when ``cached``
+  (the persistent compilation cache is on: an in-program callback would keep the map program out
+  of it); else a :class:`ProgressBar` of the chunks done."""
+  if quiet:
+    return None, contextlib.nullcontext()
+  if cached:
+    return None, elapsed_time(label)
+  return ProgressBar(label), contextlib.nullcontext()

@@ -190,7 +190,9 @@ def build_map(hand: Hand, finger=None, *, voxel_size: float = 0.002, candidates:
     devices: None (the default device) or a list of JAX devices (e.g. ``jax.devices()``): the
       candidate chunks are split over a 1-D device mesh with ``shard_map`` and the per-voxel
       selection merged across devices; the map equals the one-device map for the same key.
-    progress: optional ``callback(done_chunks, total_chunks)`` called from inside the computation.
+    progress: optional ``callback(done_chunks, total_chunks)`` called from inside the computation
+      (``jax.debug.callback``: JAX does not write such a program to its persistent compilation
+      cache, so each process compiles it again).
     refine: nullspace refinement of the built maps (:mod:`ftm_jax.maps.refine`): None or 0 (off, the
       default), an iteration count, or a :class:`~ftm_jax.maps.refine.RefineSettings`. The same as
       ``refine_maps(hand, build_map(...), ...)``; ``metadata["refine"]`` records the settings and
