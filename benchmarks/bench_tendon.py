@@ -17,10 +17,12 @@ its J1/J2 tendons are fixed tendons, so C(q) is constant and both maps must be e
 Tetheria Aero Hand (``assets/examples/tetheria_aero_hand.toml``: spatial tendons wrapping cylinders
 with side sites, tendon springs, equality-coupled joints).
 
-A ``stages`` case per hand splits the MJX pass of the C(q) map: one chunk of ``--chunk`` whole-hand
+Two ``stages`` cases per hand split the MJX pass of the C(q) map: one chunk of ``--chunk`` whole-hand
 configurations (uniform in the joint ranges, seed ``--seed``), each cumulative prefix of the pass
 (``kinematics``, ``com_pos``, tendon lengths, ``ten_J``, ``passive``, ``crb`` + ``full_m``) jitted
 alone and timed (best of the repeats); each stage's cost is the difference to the prefix before it.
+Path ``mjx``: MJX's ``tendon`` and ``passive`` over the whole model; path ``ftm_jax``: what the map
+runs where it applies, :mod:`ftm_jax.hand.tendons` for the tendons and dofs the fingers need.
 
 Throughput is finger-candidates per second of the compiled map program (``run_seconds``), median over
 the repeats after a first (compiling) call. Both cases evaluate every candidate in full
@@ -93,8 +95,8 @@ STAGES = ("kinematics", "com_pos", "tendon lengths", "ten_J", "passive", "crb + 
 def _stages_case(case: dict) -> dict:
   import jax
   import jax.numpy as jnp
-  from ftm_jax.hand import mjx_import
-  from ftm_jax.hand.kinematics import ten_jacobian
+  from ftm_jax.hand import mjx_import, tendons
+  from ftm_jax.hand.kinematics import tendon_selection, ten_jacobian
   from ftm_jax.hand.model import load_hand
 
   mjx = mjx_import.mjx()
@@ -103,6 +105,9 @@ def _stages_case(case: dict) -> dict:
   lo, hi = m.jnt_range[:, 0], m.jnt_range[:, 1]
   rng = np.random.default_rng(case["seed"])
   qpos = jnp.asarray(lo + (hi - lo) * rng.uniform(0.0, 1.0, (case["chunk"], m.nq)), jnp.float32)
+  need, dofs = tendon_selection(mx, hand.chains(tuple(hand.fingers)))
+  if case["path"] == "ftm_jax" and tendons.supported(mx, dofs) is not None:
+    return {"error": f"ftm_jax.hand.tendons does not apply: {tendons.supported(mx, dofs)}"}
 
   def prefix(upto: int):
     def one(q):
@@ -111,13 +116,21 @@ def _stages_case(case: dict) -> dict:
       if upto >= 1:
         d = mjx.com_pos(mx, d)
         out.append(jnp.sum(d.cdof))
-      if upto >= 2:
-        d = mjx.tendon(mx, d)
-        out.append(jnp.sum(d.ten_length))
-      if upto >= 3:
-        out.append(jnp.sum(ten_jacobian(d)))
-      if upto >= 4:
-        out.append(jnp.sum(mjx.passive(mx, d).qfrc_passive))
+      if case["path"] == "mjx":
+        if upto >= 2:
+          d = mjx.tendon(mx, d)
+          out.append(jnp.sum(d.ten_length))
+        if upto >= 3:
+          out.append(jnp.sum(ten_jacobian(d)))
+        if upto >= 4:
+          out.append(jnp.sum(mjx.passive(mx, d).qfrc_passive))
+      elif upto >= 2:
+        state = tendons.tendon_state(mx, d, need, dofs)
+        out.append(jnp.sum(state.length))
+        if upto >= 3:
+          out.append(jnp.sum(state.moment))
+        if upto >= 4:
+          out.append(jnp.sum(tendons.spring_torque(mx, q, state, need, dofs)))
       if upto >= 5:
         out.append(jnp.sum(mjx.full_m(mx, mjx.crb(mx, d))))
       return sum(out)  # every stage's output is used, so none is left out of the program
@@ -136,6 +149,7 @@ def _stages_case(case: dict) -> dict:
     rows.append({"stage": name, "cumulative_s": best, "stage_s": best - before})
     before = best
   return {"stages": rows, "chunk": case["chunk"], "ntendon": int(m.ntendon),
+          "tendons_computed": len(need) if case["path"] == "ftm_jax" else int(m.ntendon),
           "nwrap": int(m.nwrap), "nv": int(m.nv), "nbody": int(m.nbody)}
 
 
@@ -187,13 +201,17 @@ def main(args) -> list:
               repeats=p["repeats"], seed=p["seed"], fingers=p["fingers"])
   cases = [dict(base, spec=h, frozen=fz, label=label(dict(spec=h, frozen=fz)))
            for h in SPECS for fz in (True, False)]
-  cases += [dict(kind="stages", spec=h, chunk=p["chunk"], repeats=p["repeats"], seed=p["seed"],
-                 label=f"stages {h}") for h in SPECS]
+  cases += [dict(kind="stages", spec=h, path=path, chunk=p["chunk"], repeats=p["repeats"],
+                 seed=p["seed"], label=f"stages {h} {path}")
+            for h in SPECS for path in ("mjx", "ftm_jax")]
   results = common.run_cases(MODULE, cases, x64=False, isolate=not args.quick, timeout_s=3000)
   device = common.device_tag(args, results)
-  stages = {r["case"]["spec"]: {k: r.get(k) for k in ("stages", "chunk", "ntendon", "nwrap", "nv",
-                                                     "nbody", "error")}
-            for r in results if r["case"]["kind"] == "stages"}
+  stages = {}
+  for r in results:
+    if r["case"]["kind"] == "stages":
+      stages.setdefault(r["case"]["spec"], {})[r["case"]["path"]] = {
+          k: r.get(k) for k in ("stages", "chunk", "ntendon", "tendons_computed", "nwrap", "nv",
+                                "nbody", "error")}
   results = [r for r in results if r["case"]["kind"] == "map"]
   entries = [_entry(r) for r in results]
   by = {e["name"]: e for e in entries}

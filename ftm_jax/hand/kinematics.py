@@ -2,11 +2,12 @@
 torques from MuJoCo MJX, in each finger's independent coordinates.
 
 Only the MJX steps the metrics need run: ``kinematics`` (body poses), ``com_pos`` (composite inertias
-and motion axes), ``crb`` and ``full_m`` (mass matrix), ``jac`` (point Jacobian); ``tendon`` (tendon
-lengths and their Jacobian ``ten_J``) when a finger is driven by MJCF tendons or has springs;
-``passive`` (``qfrc_passive`` at zero velocity: tendon and joint springs) when a finger has springs;
-and, when gravity is asked for, ``com_vel`` and ``rne`` (the bias force at zero velocity is
-``G(q)``). No collision detection, no constraint solve. Results are in the hand frame.
+and motion axes), ``crb`` and ``full_m`` (mass matrix), ``jac`` (point Jacobian); when a finger is
+driven by MJCF tendons or has springs, the tendon lengths, their Jacobian ``ten_J`` and the passive
+torque at zero velocity: :mod:`ftm_jax.hand.tendons` for just the tendons and dofs the fingers need
+(where it applies), else MJX's ``tendon`` and ``passive`` over the whole model; and, when gravity is
+asked for, ``com_vel`` and ``rne`` (the bias force at zero velocity is ``G(q)``). No collision
+detection, no constraint solve. Results are in the hand frame.
 
 A finger whose joints are coupled (:class:`~ftm_jax.hand.chain.JointCoupling`, ``q = q(u)``) is
 described in its k independent coordinates u with ``S = dq/du``: Jacobian ``J S``, mass matrix
@@ -30,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ftm_jax import cache
-from ftm_jax.hand import mjx_import
+from ftm_jax.hand import mjx_import, tendons
 from ftm_jax.hand.chain import FingerChain, HandFrame, assemble_qpos
 from ftm_jax.hand.model import Hand
 
@@ -84,10 +85,7 @@ def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotati
   d = mjx.kinematics(mx, d)
   d = mjx.com_pos(mx, d)
   dtype = d.xpos.dtype
-  springs = any(f.passive for f in chains)
-  if springs or any(f.inputs is not None for f in chains):
-    d = mjx.tendon(mx, d)
-  passive = mjx.passive(mx, d).qfrc_passive if springs else None
+  moments, passive = _tendon_terms(mx, d, qpos, chains)
   full = None
   if mass:
     d = mjx.crb(mx, d)
@@ -108,8 +106,8 @@ def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotati
     jw = jacp[dof, :].T
     mm = full[np.ix_(dof, dof)] if mass else jnp.zeros((m, m), dtype)
     g = bias[dof] if gravity else jnp.zeros((m,), dtype)
-    c = None if f.inputs is None else input_moments(f, ten_jacobian(d)[:, dof], dtype)
-    p = passive[dof] if f.passive else None
+    c = None if f.inputs is None else input_moments(f, moments(dof), dtype)
+    p = passive(dof) if f.passive else None
     if f.coupling is not None:
       qf = qpos[np.asarray(f.qpos_adr)]
       s_mat = jax.jacfwd(f.coupling.expand)(f.coupling.reduce(qf))  # (m, k): dq/du
@@ -118,6 +116,46 @@ def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotati
       p = None if p is None else s_mat.T @ p
     out.append(FingerKinematics(rot.T @ (point - org), rot.T @ jw, mm, g, c, p))
   return tuple(out)
+
+
+def tendon_selection(mx, chains) -> tuple[tuple[int, ...], np.ndarray]:
+  """The tendons and dofs the chains' C(q) and springs need: their inputs' tendons and, for chains
+  with springs, every tendon touching their dofs (:func:`ftm_jax.hand.tendons.touching`); the dofs
+  of all the chains, sorted."""
+  dofs = np.asarray(sorted({i for f in chains for i in f.dof_adr}), int)
+  need = {i.index for f in chains if f.inputs is not None for i in f.inputs if i.kind == "tendon"}
+  sprung = [i for f in chains if f.passive for i in f.dof_adr]
+  if sprung:
+    need |= set(tendons.touching(mx, sprung))
+  return tuple(sorted(need)), dofs
+
+
+def _tendon_terms(mx, d, qpos, chains):
+  """``moments(dofs)`` -> ``ten_J[:, dofs]`` (ntendon, len(dofs)) and ``passive(dofs)`` ->
+  ``qfrc_passive[dofs]`` at zero velocity, for the chains' inputs and springs (None, None when they
+  have neither).
+
+  Where :func:`ftm_jax.hand.tendons.supported` holds, only the :func:`tendon_selection` on the
+  chains' dofs is computed; otherwise ``mjx.tendon`` and ``mjx.passive`` over the whole model.
+  """
+  springs = any(f.passive for f in chains)
+  if not springs and all(f.inputs is None for f in chains):
+    return None, None
+  need, dofs = tendon_selection(mx, chains)
+  if tendons.supported(mx, dofs) is None:
+    state = tendons.tendon_state(mx, d, need, dofs)
+    full = jnp.zeros((mx.ntendon, len(dofs)), state.moment.dtype)
+    if need:
+      full = full.at[np.asarray(need, int)].set(state.moment)
+    torque = tendons.spring_torque(mx, qpos, state, need, dofs) if springs else None
+    col = {int(i): c for c, i in enumerate(dofs)}
+    pick = lambda dof: np.asarray([col[int(i)] for i in dof])
+    return (lambda dof: full[:, pick(dof)]), (lambda dof: torque[pick(dof)])
+  mjx = mjx_import.mjx()
+  d = mjx.tendon(mx, d)
+  passive = mjx.passive(mx, d).qfrc_passive if springs else None
+  ten_j = ten_jacobian(d)
+  return (lambda dof: ten_j[:, dof]), (lambda dof: passive[dof])
 
 
 def ten_jacobian(d):

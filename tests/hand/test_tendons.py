@@ -1,0 +1,197 @@
+"""ftm_jax.hand.tendons and ftm_jax.hand.wrapping: tendon lengths, moment arms and spring torques of
+chosen tendons on chosen dofs, against MuJoCo's C API and MJX.
+
+Oracles:
+* MuJoCo's C API (float64): ``ten_length``, ``ten_J`` (densified by ``mju_sparse2dense``) and
+  ``qfrc_passive`` at ``qvel = 0`` after ``mj_forward``, at 300 random configurations of the
+  Tetheria Aero Hand (20 spatial tendons: 68 sites, 42 cylinder wraps, 26 with side sites; tendon
+  springs) in float64 (1e-10 relative) and float32 (2e-5 relative; the kinematics test holds the
+  whole finger pipeline to 1e-5 after the coupling map).
+* MJX's own ``wrap`` (``mujoco.mjx._src.support.wrap``) on 4,000 random spheres and cylinders with and
+  without side sites (float64, 1e-12): an implementation of MuJoCo's wrapping written apart from this
+  one.
+* MJX's ``tendon`` + ``passive`` path, which ``kinematics`` falls back on where ``supported`` fails:
+  both paths give the same fingers' C(q) and springs.
+Invariants: a sphere wrap whose plane is the cylinder's cross-section equals the cylinder wrap; a
+wrapped path is never shorter than the straight segment; rows and columns of a selection equal the
+full result's; ``touching`` holds every tendon with a moment on the dofs.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+import tendon_oracle as T_oracle
+from ftm_jax.hand import kinematics, tendons, wrapping
+
+N = 300
+
+
+def _load_aero():
+  from ftm_jax.hand.model import load_hand
+  T_oracle.require(T_oracle.AERO_XML)
+  with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    return load_hand(str(T_oracle.AERO_SPEC))
+
+
+def _c_api(m, qs):
+  d = mujoco.MjData(m)
+  out = {"length": [], "moment": [], "passive": []}
+  for q in qs:
+    d.qpos[:] = q
+    d.qvel[:] = 0.0
+    mujoco.mj_forward(m, d)
+    j = np.zeros((m.ntendon, m.nv))
+    mujoco.mju_sparse2dense(j, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+    out["length"].append(d.ten_length.copy())
+    out["moment"].append(j)
+    out["passive"].append(d.qfrc_passive.copy())
+  return {k: np.asarray(v) for k, v in out.items()}
+
+
+def _ours(mx, qs, tens, dofs, dtype):
+  mjx = kinematics.mjx_import.mjx()
+
+  def one(q):
+    d = mjx.com_pos(mx, mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=q)))
+    st = tendons.tendon_state(mx, d, tens, dofs)
+    return st.length, st.moment, tendons.spring_torque(mx, q, st, tens, dofs)
+  res = jax.jit(jax.vmap(one))(jnp.asarray(qs, dtype))
+  return {k: np.asarray(v, np.float64) for k, v in zip(("length", "moment", "passive"), res)}
+
+
+def _rel(a, b):
+  return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_aero_tendons_equal_mujoco_c_api(dtype):
+  with jax.enable_x64(dtype == "float64"):
+    hand = _load_aero()
+    m, mx = hand.mj_model, hand.mjx_model
+    assert tendons.supported(mx, np.arange(m.nv)) is None
+    rng = np.random.default_rng(5)
+    qs = rng.uniform(m.jnt_range[:, 0], m.jnt_range[:, 1], (N, m.nq))
+    qs = qs.astype(dtype).astype(np.float64)  # the oracle at exactly the q ftm_jax sees
+    ours = _ours(mx, qs, tuple(range(m.ntendon)), np.arange(m.nv), dtype)
+  ref = _c_api(m, qs)
+  tol = 1e-10 if dtype == "float64" else 2e-5
+  for k in ("length", "moment", "passive"):
+    assert _rel(ours[k], ref[k]) <= tol, (k, _rel(ours[k], ref[k]))
+  # the configurations exercise both wrapped and unwrapped cylinders
+  paths = tendons._paths(mx, tuple(range(m.ntendon)))
+  assert len(paths.wraps) == 42 and int((paths.wraps[:, 3] >= 0).sum()) == 26
+
+
+def test_selection_is_the_full_results_block_and_touching_is_complete(x64):
+  hand = _load_aero()
+  m, mx = hand.mj_model, hand.mjx_model
+  rng = np.random.default_rng(6)
+  qs = rng.uniform(m.jnt_range[:, 0], m.jnt_range[:, 1], (40, m.nq))
+  full = _ours(mx, qs, tuple(range(m.ntendon)), np.arange(m.nv), "float64")
+  dofs = np.asarray(hand.finger("thumb").chain.dof_adr)
+  tens = tendons.touching(mx, dofs)
+  part = _ours(mx, qs, tens, dofs, "float64")
+  np.testing.assert_allclose(part["length"], full["length"][:, list(tens)], rtol=0, atol=1e-15)
+  np.testing.assert_allclose(part["moment"], full["moment"][:, list(tens)][:, :, dofs], rtol=0,
+                             atol=1e-15)
+  # every tendon with a moment on the thumb's dofs (C API) is among those touching them
+  ref = _c_api(m, qs)["moment"][:, :, dofs]
+  moving = {int(t) for t in np.flatnonzero(np.abs(ref).max(axis=(0, 2)) > 0)}
+  assert moving <= set(tens) and moving
+  # ... so the spring torque on them from the selection is MuJoCo's qfrc_passive
+  np.testing.assert_allclose(part["passive"], _c_api(m, qs)["passive"][:, dofs], rtol=0,
+                             atol=1e-10 * np.abs(full["passive"]).max())
+
+
+def test_fast_path_equals_mjx_tendon_and_passive(monkeypatch, x64):
+  hand = _load_aero()
+  names = tuple(hand.fingers)
+  chains = hand.chains(names)
+  rng = np.random.default_rng(7)
+  qs = tuple(jnp.asarray(rng.uniform(hand.finger(n).q_min, hand.finger(n).q_max,
+                                     (30, hand.finger(n).num_joints))) for n in names)
+
+  def run():
+    fn = jax.jit(jax.vmap(lambda mx, q: kinematics.chain_kinematics(mx, hand.frame, chains, q),
+                          in_axes=(None, 0)))
+    return fn(hand.mjx_model, qs)
+  fast = run()
+  monkeypatch.setattr(tendons, "supported", lambda mx, dofs: "forced off by the test")
+  slow = run()
+  for f, a, b in zip(names, fast, slow):
+    for field in ("coupling", "passive", "jac", "mass"):
+      x, y = np.asarray(getattr(a, field)), np.asarray(getattr(b, field))
+      assert np.abs(x - y).max() <= 1e-12 * max(np.abs(y).max(), 1e-12), (f, field)
+
+
+def test_supported_names_what_it_cannot_compute():
+  xml = """<mujoco><worldbody><body name="a" gravcomp="1"><joint name="j" type="hinge"/>
+    <geom size=".01" mass="1"/><site name="s0"/><site name="s1" pos="0 .1 0"/></body>
+    </worldbody><tendon><spatial name="t"><site site="s0"/><site site="s1"/></spatial></tendon>
+    </mujoco>"""
+  mjx = kinematics.mjx_import.mjx()
+  m = mujoco.MjModel.from_xml_string(xml)
+  assert "gravity compensation" in tendons.supported(mjx.put_model(m), [0])
+  m = mujoco.MjModel.from_xml_string(xml.replace(' gravcomp="1"', "").replace(
+      'type="hinge"', 'type="ball"'))
+  assert "hinge or slide" in tendons.supported(mjx.put_model(m), [0])
+  m = mujoco.MjModel.from_xml_string(xml.replace(' gravcomp="1"', ""))
+  assert tendons.supported(mjx.put_model(m), [0]) is None
+
+
+def _random_wraps(rng, w, sphere):
+  x0, x1 = rng.normal(size=(w, 3)) * 0.03, rng.normal(size=(w, 3)) * 0.03
+  gpos = rng.normal(size=(w, 3)) * 0.005
+  quat = rng.normal(size=(w, 4))
+  quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+  gmat = np.stack([np.asarray(tendons._quat_mat(q)) for q in quat])
+  r = rng.uniform(0.002, 0.01, w)
+  side = rng.normal(size=(w, 3)) * 0.02
+  has = rng.uniform(size=w) < 0.5
+  return x0, x1, gpos, gmat, r, side, has
+
+
+@pytest.mark.parametrize("sphere", [False, True])
+def test_wrap_equals_mjx_wrap(sphere, x64):
+  from mujoco.mjx._src import support  # MJX's own implementation, the reference
+  rng = np.random.default_rng(8 + sphere)
+  x0, x1, gpos, gmat, r, side, has = _random_wraps(rng, 4000, sphere)
+  ref = jax.vmap(support.wrap, in_axes=(0,) * 8 + (None,) * 4)(
+      x0, x1, gpos, gmat, r, side, has[:, None], np.full(len(r), sphere), False, 5, 1e-3, 0.0)
+  ours = wrapping.wrap(x0, x1, gpos, gmat, r, side, jnp.asarray(has), sphere)
+  wl = np.asarray(ref[0]).reshape(-1)
+  assert 0.1 < (wl >= 0).mean() < 0.5  # both outcomes are exercised
+  np.testing.assert_allclose(np.asarray(ours[0]), wl, rtol=0, atol=1e-12)
+  for i in (1, 2):
+    np.testing.assert_allclose(np.asarray(ours[i]), np.asarray(ref[i]), rtol=0, atol=1e-12)
+
+
+def test_wrap_invariants(x64):
+  rng = np.random.default_rng(10)
+  x0, x1, gpos, gmat, r, side, has = _random_wraps(rng, 2000, False)
+  # endpoints and side sites in the cylinder's cross-section through its centre: the sphere's
+  # great circle through them is that cross-section, so both wraps agree
+  flat = lambda x: x - np.einsum("wi,wi->w", x - gpos, gmat[:, :, 2])[:, None] * gmat[:, :, 2]
+  x0, x1, side = flat(x0), flat(x1), flat(side)
+  cyl = wrapping.wrap(x0, x1, gpos, gmat, r, side, jnp.asarray(has), False)
+  sph = wrapping.wrap(x0, x1, gpos, gmat, r, side, jnp.asarray(has), True)
+  np.testing.assert_allclose(np.asarray(cyl[0]), np.asarray(sph[0]), rtol=0, atol=1e-12)
+  wrapped = np.asarray(cyl[0]) >= 0
+  assert wrapped.any()
+  t0, t1 = np.asarray(cyl[1]), np.asarray(cyl[2])
+  path = (np.linalg.norm(t0 - x0, axis=1) + np.asarray(cyl[0]) + np.linalg.norm(x1 - t1, axis=1))
+  straight = np.linalg.norm(x1 - x0, axis=1)
+  assert np.all(path[wrapped] >= straight[wrapped] - 1e-12)
+  # tangent points lie on the cylinder
+  radial = lambda t: np.linalg.norm((t - gpos) - np.einsum("wi,wi->w", t - gpos, gmat[:, :, 2])[
+      :, None] * gmat[:, :, 2], axis=1)
+  np.testing.assert_allclose(radial(t0)[wrapped], r[wrapped], rtol=1e-12)
+  np.testing.assert_allclose(radial(t1)[wrapped], r[wrapped], rtol=1e-12)
