@@ -105,7 +105,7 @@ def _stages_case(case: dict) -> dict:
   lo, hi = m.jnt_range[:, 0], m.jnt_range[:, 1]
   rng = np.random.default_rng(case["seed"])
   qpos = jnp.asarray(lo + (hi - lo) * rng.uniform(0.0, 1.0, (case["chunk"], m.nq)), jnp.float32)
-  need, dofs = tendon_selection(mx, hand.chains(tuple(hand.fingers)))
+  need, dofs = tendon_selection(hand.chains(tuple(hand.fingers)))
   if case["path"] == "ftm_jax" and tendons.supported(mx, dofs) is not None:
     return {"error": f"ftm_jax.hand.tendons does not apply: {tendons.supported(mx, dofs)}"}
 

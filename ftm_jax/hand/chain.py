@@ -126,6 +126,10 @@ class FingerChain:
       column; None: C is the spec's constant matrix.
     passive: add the MJCF's passive joint torques (tendon and joint springs at zero velocity) to the
       bias.
+    springs: the MJCF tendons with a spring (nonzero stiffness in the loaded model) whose path can
+      move with the finger's joints: the tendon springs of its passive torque. A design study may
+      change their stiffness and rest lengths; a spring given to another tendon of a modified
+      model is not seen.
   """
   name: str
   qpos_adr: tuple[int, ...]
@@ -135,6 +139,7 @@ class FingerChain:
   coupling: JointCoupling | None = None
   inputs: tuple[Input, ...] | None = None
   passive: bool = False
+  springs: tuple[int, ...] = ()
 
   @property
   def num_joints(self) -> int:

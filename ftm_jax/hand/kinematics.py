@@ -118,15 +118,13 @@ def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotati
   return tuple(out)
 
 
-def tendon_selection(mx, chains) -> tuple[tuple[int, ...], np.ndarray]:
-  """The tendons and dofs the chains' C(q) and springs need: their inputs' tendons and, for chains
-  with springs, every tendon touching their dofs (:func:`ftm_jax.hand.tendons.touching`); the dofs
-  of all the chains, sorted."""
+def tendon_selection(chains) -> tuple[tuple[int, ...], np.ndarray]:
+  """The tendons and dofs the chains' C(q) and springs need: their inputs' tendons and the
+  :attr:`~ftm_jax.hand.chain.FingerChain.springs` of chains with passive torques; the dofs of all
+  the chains, sorted."""
   dofs = np.asarray(sorted({i for f in chains for i in f.dof_adr}), int)
   need = {i.index for f in chains if f.inputs is not None for i in f.inputs if i.kind == "tendon"}
-  sprung = [i for f in chains if f.passive for i in f.dof_adr]
-  if sprung:
-    need |= set(tendons.touching(mx, sprung))
+  need |= {t for f in chains if f.passive for t in f.springs}
   return tuple(sorted(need)), dofs
 
 
@@ -136,12 +134,13 @@ def _tendon_terms(mx, d, qpos, chains):
   have neither).
 
   Where :func:`ftm_jax.hand.tendons.supported` holds, only the :func:`tendon_selection` on the
-  chains' dofs is computed; otherwise ``mjx.tendon`` and ``mjx.passive`` over the whole model.
+  chains' dofs is computed (the tendon springs: the chains' ``springs``); otherwise ``mjx.tendon``
+  and ``mjx.passive`` over the whole model.
   """
   springs = any(f.passive for f in chains)
   if not springs and all(f.inputs is None for f in chains):
     return None, None
-  need, dofs = tendon_selection(mx, chains)
+  need, dofs = tendon_selection(chains)
   if tendons.supported(mx, dofs) is None:
     state = tendons.tendon_state(mx, d, need, dofs)
     full = jnp.zeros((mx.ntendon, len(dofs)), state.moment.dtype)
@@ -180,10 +179,10 @@ def input_moments(chain: FingerChain, ten_j, dtype):
 def finite_tangents(fn):
   """``fn`` with its forward-mode tangents set to 0 wherever they are not finite.
 
-  MJX's spatial-tendon wrapping (``mujoco.mjx._src.support.wrap_circle``) has isolated
-  configurations where the derivative of a tendon's length in the routing (sites, wrapping radii) is
-  not finite: a tangent point at a wrap transition (on the Tetheria Aero thumb, one of a few
-  thousand sampled configurations). There the tangent of
+  Spatial-tendon wrapping (:mod:`ftm_jax.hand.wrapping`, and MJX's ``wrap_circle`` where
+  :mod:`ftm_jax.hand.tendons` does not apply) has isolated configurations where the derivative of a
+  tendon's length in the routing (sites, wrapping radii) is not finite: a tangent point at a wrap
+  transition (on the Tetheria Aero thumb, one of a few thousand sampled configurations). There the tangent of
   every output of that configuration is taken as 0 (the derivative of that configuration's
   contribution is dropped; the others are exact); the primal values are unchanged. Batch ``fn``
   (e.g. ``jax.vmap``) before wrapping it, so the replacement is per configuration and per entry.

@@ -20,7 +20,7 @@ import numpy as np
 
 from ftm_jax import cache
 from ftm_jax.errors import FtmError
-from ftm_jax.hand import actuation, mjcf
+from ftm_jax.hand import actuation, mjcf, tendons
 from ftm_jax.hand.chain import FingerChain, HandFrame
 from ftm_jax.hand.mjcf_assets import compile_model
 from ftm_jax.hand.mjx_import import mjx
@@ -402,7 +402,10 @@ def _mjcf_finger(m, entry, jids, chain, coupling, q_min, q_max, path) -> Finger:
       bounds[key] = np.asarray(mj, np.float64)
   passive = entry.passive if entry.passive is not None else mjcf.has_springs(m, jids, inputs,
                                                                                 samples)
-  chain = dataclasses.replace(chain, coupling=coupling, inputs=inputs, passive=bool(passive))
+  springs = tuple(t for t in tendons.touching(m, chain.dof_adr)
+                  if float(m.tendon_stiffness[t]) != 0.0) if passive else ()
+  chain = dataclasses.replace(chain, coupling=coupling, inputs=inputs, passive=bool(passive),
+                              springs=springs)
   c_ref = reference_coupling(m, chain, samples[0])
   spec = FingerSpec(c_ref, bounds["f_min"], bounds["f_max"], entry.fmv, entry.directions,
                     entry.weights, q_min, q_max, actuation="mjcf", name=name, source=path)

@@ -3,25 +3,29 @@
 ``mjx.tendon`` computes every tendon's length and its full (ntendon, nv) Jacobian ``ten_J``, each
 path segment's moment from two (nv, 3) point Jacobians whose body masks it rebuilds by a tree scan
 per point; ``mjx.kinematics`` places every geom and site of the hand. A finger's metrics need only
-the rows of its inputs and springs, on its own dofs. :func:`tendon_state` computes exactly those,
-with the same MJX geometry (``local_to_global`` for the sites and wrapping geoms on the paths,
-MJX's ``wrap`` for sphere and cylinder wrapping), and the moment of a segment from its endpoints'
-6-vectors against the motion axes:
+the rows of its inputs and springs (:attr:`~ftm_jax.hand.chain.FingerChain.springs`), on its own
+dofs. :func:`tendon_state` computes exactly those from MJX's body poses:
+
+* each sphere or cylinder wrap in its geom's frame (:func:`ftm_jax.hand.wrapping.wrap_local`),
+  where a site on the geom's own body has constant coordinates; lengths (frame-independent) there;
+* the moment of a segment between two bodies from its ends' 6-vectors against the motion axes,
 
   ``ten_J[t, i] = sum_(segments s of t) (e_i(p1_s) - e_i(p0_s)) . u_s / divisor_s``,
   ``e_i(p) . u = cdof_i . [(p - c) x u, u]`` for dof i an ancestor of the point's body (else 0),
 
-with ``u_s`` the unit vector along the segment, ``c`` the subtree centre of mass of the point's
-tree and ``divisor_s`` the pulley divisor: MuJoCo's ``mj_tendon`` and ``mjx.tendon``, term by term
-(segments on one body contribute no moment). Fixed tendons: ``L = sum_j coef_j q_j``, ``ten_J`` the
-coefficients. Springs at zero velocity (``mj_passive`` without dampers): tendon
-``f = k (L_lo - L)`` below the spring's lower length, ``k (L_hi - L)`` above its upper one, 0 in
-between (two-sided when ``L_lo = L_hi``), torque ``ten_J^T f``; joint ``-k (q - q_spring)``.
+  with ``u_s`` the unit vector along the segment, ``c`` the subtree centre of mass of the point's
+  tree and ``divisor_s`` the pulley divisor: MuJoCo's ``mj_tendon``, term by term (a segment with
+  both ends on one body has no moment), summed by static 0/1 matrices.
+
+Fixed tendons: ``L = sum_j coef_j q_j``, ``ten_J`` the coefficients. Springs at zero velocity
+(``mj_passive`` without dampers): tendon ``f = k (L_lo - L)`` below the spring's lower length,
+``k (L_hi - L)`` above its upper one, 0 in between (two-sided when ``L_lo = L_hi``), torque
+``ten_J^T f``; joint ``-k (q - q_spring)``.
 
 :func:`supported` says when this applies: spatial tendons of sites, pulleys and single sphere or
-cylinder wraps (no consecutive wrapping geoms, no spools, no cables), no gravity compensation, no
-fluid forces, hinge and slide dofs. Otherwise the caller uses ``mjx.tendon`` and ``mjx.passive``.
-Results equal MuJoCo's C API (``tests/hand/test_tendons.py``).
+cylinder wraps (no consecutive wrapping geoms, no spools, no inside wrapping, no cables), no
+gravity compensation, no fluid forces, hinge and slide dofs. Otherwise the caller uses
+``mjx.tendon`` and ``mjx.passive``. Results equal MuJoCo's C API (``tests/hand/test_tendons.py``).
 
 References:
   MuJoCo documentation, "Tendons" and "Passive forces"; ``mujoco.mjx._src.smooth.tendon``,
@@ -97,7 +101,7 @@ def _ancestor_dofs(mx, body: int, dofs: np.ndarray) -> np.ndarray:
 def touching(mx, dofs) -> tuple[int, ...]:
   """The tendons whose path can move with ``dofs``: a fixed tendon over one of their joints, or a
   spatial tendon with a site or wrapping geom on a body they move. The others have no moment on
-  them."""
+  them. ``mx``: an MJX model or a ``mujoco.MjModel`` (only their integer structure is read)."""
   dofs = np.asarray(dofs, int)
   out = []
   for t in range(mx.ntendon):
@@ -171,9 +175,23 @@ def _quat_mat(q):
   return jnp.stack([jnp.stack(r, -1) for r in rows], -2)
 
 
+def _rows(n: int, parts):
+  """The (n, ...) array whose rows ``idx`` are ``values`` for each ``(idx, values)`` of ``parts``
+  (static indices; rows stacked, no scatter)."""
+  where = {}
+  for idx, values in parts:
+    for k, i in enumerate(np.asarray(idx, int)):
+      where[int(i)] = (values, k)
+  return jnp.stack([where[i][0][where[i][1]] for i in range(n)])
+
+
 def tendon_state(mx, d, tendons, dofs) -> TendonState:
   """Lengths and moment arms ``ten_J[tendons][:, dofs]`` of MJX data after ``mjx.kinematics`` and
   ``mjx.com_pos`` (see the module docstring; :func:`supported` must hold).
+
+  Each wrap is solved in its geom's frame, where a site on the geom's own body has constant
+  coordinates; lengths are frame-independent, and only segments between two bodies (which alone
+  have a moment) are placed in the world.
 
   Args:
     mx: MJX model.
@@ -191,66 +209,80 @@ def tendon_state(mx, d, tendons, dofs) -> TendonState:
   site_body, geom_body = np.asarray(mx.site_bodyid), np.asarray(mx.geom_bodyid)
   n_rows = len(tendons)
 
-  def site_pos(ids):
+  def world(ids):  # sites in the world frame
     b = site_body[ids]
     return d.xpos[b] + _rotate(d.xmat[b], mx.site_pos[ids])
 
-  # segments (p0 on body0 -> p1 on body1), active where `on`, divided by their pulley divisor
-  p0, p1, b0, b1, seg_row, seg_div, seg_on = [], [], [], [], [], [], []
+  lengths = []  # (rows, values) to add
+  ends = []     # moment segments: (p0, body0, p1, body1, rows, divisors, active)
   if len(paths.pairs):
-    p0.append(site_pos(paths.pairs[:, 0]))
-    p1.append(site_pos(paths.pairs[:, 1]))
-    b0.append(site_body[paths.pairs[:, 0]])
-    b1.append(site_body[paths.pairs[:, 1]])
-    seg_row.append(paths.pair_row)
-    seg_div.append(paths.pair_div)
-    seg_on.append(jnp.ones((len(paths.pairs),), bool))
-  length = jnp.zeros((n_rows,), dtype)
+    a, b = paths.pairs[:, 0], paths.pairs[:, 1]
+    pa, pb = world(a), world(b)
+    lengths.append((paths.pair_row, jnp.linalg.norm(pb - pa, axis=-1) / paths.pair_div))
+    mv = site_body[a] != site_body[b]
+    if mv.any():
+      ends.append((pa[mv], site_body[a][mv], pb[mv], site_body[b][mv], paths.pair_row[mv],
+                   paths.pair_div[mv], jnp.ones((int(mv.sum()),), bool)))
   if len(paths.wraps):
     w = paths.wraps
-    s0, s1, side = site_pos(w[:, 0]), site_pos(w[:, 2]), site_pos(np.maximum(w[:, 3], 0))
-    gb = geom_body[w[:, 1]]
-    gpos = d.xpos[gb] + _rotate(d.xmat[gb], mx.geom_pos[w[:, 1]])
-    gmat = jnp.einsum("kij,kjl->kil", d.xmat[gb], _quat_mat(mx.geom_quat[w[:, 1]]))
-    size = mx.geom_size[w[:, 1], 0]
-    parts, order = [], []
+    n = len(w)
+    g, gb = w[:, 1], geom_body[w[:, 1]]
+    qg = _quat_mat(mx.geom_quat[g])  # the geoms' orientations in their bodies' frames
+
+    def local(ids):  # sites in each wrap's geom frame
+      sb = site_body[ids]
+      same = np.flatnonzero(sb == gb)
+      other = np.flatnonzero(sb != gb)
+      parts = []
+      if same.size:  # constant: Q_g^T (site_pos - geom_pos)
+        parts.append((same, mx.site_pos[ids[same]] - mx.geom_pos[g[same]]))
+      if other.size:  # R_gb^T (x_site - x_gb) - geom_pos
+        rel = world(ids[other]) - d.xpos[gb[other]]
+        parts.append((other, jnp.einsum("kji,kj->ki", d.xmat[gb[other]], rel)
+                      - mx.geom_pos[g[other]]))
+      v = _rows(n, parts)
+      return jnp.einsum("kji,kj->ki", qg, v)
+    p0, p1, side = local(w[:, 0]), local(w[:, 2]), local(np.maximum(w[:, 3], 0))
+    size = mx.geom_size[g, 0]
+    parts = []
     for sphere in (False, True):
       sel = np.flatnonzero(paths.wrap_sphere == sphere)
       if sel.size:
-        parts.append(wrapping.wrap(s0[sel], s1[sel], gpos[sel], gmat[sel], size[sel], side[sel],
-                                   jnp.asarray(w[sel, 3] >= 0), sphere))
-        order.append(sel)
-    back = np.argsort(np.concatenate(order))
-    wl, t0, t1 = (jnp.concatenate([x[i] for x in parts])[back] if len(parts) > 1 else parts[0][i]
+        parts.append((sel, wrapping.wrap_local(p0[sel], p1[sel], side[sel], size[sel],
+                                               jnp.asarray(w[sel, 3] >= 0), sphere)))
+    wl, t0, t1 = (_rows(n, [(sel, r[i]) for sel, r in parts]) if len(parts) > 1 else parts[0][1][i]
                   for i in range(3))
     wrapped = wl >= 0
-    # not wrapped: site0 -> site1; wrapped: site0 -> t0, the arc on the geom (no moment), t1 -> site1
-    p0 += [s0, s0, t1]
-    p1 += [s1, t0, s1]
-    b0 += [site_body[w[:, 0]], site_body[w[:, 0]], gb]
-    b1 += [site_body[w[:, 2]], gb, site_body[w[:, 2]]]
-    seg_row += [paths.wrap_row] * 3
-    seg_div += [paths.wrap_div] * 3
-    seg_on += [~wrapped, wrapped, wrapped]
-    arcs = np.zeros((n_rows, len(w)))
-    arcs[paths.wrap_row, np.arange(len(w))] = 1.0 / paths.wrap_div
-    length = length + jnp.asarray(arcs, dtype) @ jnp.where(wrapped, wl, 0.0)
+    norm = lambda v: jnp.linalg.norm(v, axis=-1)
+    seg = jnp.where(wrapped, norm(t0 - p0) + wl + norm(p1 - t1), norm(p1 - p0))
+    lengths.append((paths.wrap_row, seg / paths.wrap_div))
+    # segments between bodies, in the world: s0 -> s1 unwrapped, s0 -> t0 and t1 -> s1 wrapped
+    b0, b1 = site_body[w[:, 0]], site_body[w[:, 2]]
+    on_geom = lambda t, k: d.xpos[gb[k]] + _rotate(d.xmat[gb[k]], mx.geom_pos[g[k]]
+                                                  + jnp.einsum("kij,kj->ki", qg[k], t[k]))
+    for mv, p, bp, q, bq, active in (
+        (b0 != b1, lambda k: world(w[k, 0]), b0, lambda k: world(w[k, 2]), b1, ~wrapped),
+        (b0 != gb, lambda k: world(w[k, 0]), b0, lambda k: on_geom(t0, k), gb, wrapped),
+        (gb != b1, lambda k: on_geom(t1, k), gb, lambda k: world(w[k, 2]), b1, wrapped)):
+      k = np.flatnonzero(mv)
+      if k.size:
+        ends.append((p(k), bp[k], q(k), bq[k], paths.wrap_row[k], paths.wrap_div[k], active[k]))
+  length = jnp.zeros((n_rows,), dtype)
+  for rows_, values in lengths:
+    scatter = np.zeros((n_rows, len(rows_)))
+    scatter[rows_, np.arange(len(rows_))] = 1.0
+    length = length + jnp.asarray(scatter, dtype) @ values.astype(dtype)
   moment = jnp.zeros((n_rows, len(dofs)), dtype)
-  if p0:
-    p0, p1 = jnp.concatenate(p0), jnp.concatenate(p1)
-    b0, b1 = np.concatenate(b0), np.concatenate(b1)
-    row, div = np.concatenate(seg_row), np.concatenate(seg_div)
-    on = jnp.concatenate(seg_on)
-    dif = p1 - p0
+  if ends:
+    cat = lambda i: (jnp.concatenate([e[i] for e in ends]) if i in (0, 2, 6)
+                     else np.concatenate([e[i] for e in ends]))
+    a, ba, b, bb, row, div, on = (cat(i) for i in range(7))
+    dif = b - a
     seg_len = jnp.linalg.norm(dif, axis=-1)
     small = seg_len < _MINVAL
     unit = jnp.where(small[:, None], jnp.asarray([1.0, 0.0, 0.0], dtype),
                      dif / jnp.where(small, 1.0, seg_len)[:, None])
-    rows = np.zeros((n_rows, len(row)))
-    rows[row, np.arange(len(row))] = 1.0 / div
-    length = length + jnp.asarray(rows, dtype) @ jnp.where(on, seg_len, 0.0)
-    moment = _moments(mx, d, dofs, n_rows, row, div, on, unit, ((p1, b1, 1.0), (p0, b0, -1.0)),
-                      b0 != b1)
+    moment = _moments(mx, d, dofs, n_rows, row, div, on, unit, ((b, bb, 1.0), (a, ba, -1.0)))
   for row_, qadr, dadr, coef in paths.fixed:
     length = length.at[row_].add(coef * d.qpos[qadr])
     col = np.flatnonzero(dofs == dadr)
@@ -259,43 +291,43 @@ def tendon_state(mx, d, tendons, dofs) -> TendonState:
   return TendonState(length, moment)
 
 
-def _moments(mx, d, dofs, n_rows, row, div, on, unit, ends, moving):
-  """``ten_J[:, dofs]`` of straight segments: each end contributes ``+-[(p - c) x u, u] / div``
-  (the end's 6-vector) to its body; a dof's moment is its motion axis ``cdof`` against the sum over
-  the subtree of its body (the bodies it moves). Segments with both ends on one body (``~moving``)
-  contribute nothing."""
+def _moments(mx, d, dofs, n_rows, row, div, on, unit, ends):
+  """``ten_J[:, dofs]`` of straight segments between two bodies: each end contributes
+  ``+-[(p - c) x u, u] / div`` (its 6-vector) where ``on``; the moment of dof i on tendon r is
+  ``cdof_i`` against the sum of row r's 6-vectors on the bodies dof i moves (its body's subtree).
+
+  Static 0/1 matrices do the sums: ends -> (body, row) cells -> (row, dof) pairs that have any."""
   dtype = unit.dtype
   com = d.subtree_com[np.asarray(mx.body_rootid)]
   scale = jnp.where(on, 1.0, 0.0).astype(dtype) / jnp.asarray(div, dtype)
-  per_body = {}
-  for p, body, sign in ends:
-    e = jnp.concatenate([jnp.cross(p - com[body], unit), unit], axis=-1) * (sign * scale)[:, None]
-    for b in np.unique(body[moving]):
-      idx = np.flatnonzero(moving & (body == b))
-      gather = np.zeros((n_rows, idx.size))
-      gather[row[idx], np.arange(idx.size)] = 1.0
-      term = jnp.asarray(gather, dtype) @ e[idx]  # (T, 6)
-      per_body[int(b)] = per_body[int(b)] + term if int(b) in per_body else term
-  parent = np.asarray(mx.body_parentid)
-  nodes = set()
-  for b in per_body:
-    while b > 0 and b not in nodes:
-      nodes.add(b)
-      b = int(parent[b])
-  subtree = {b: per_body.get(b, jnp.zeros((n_rows, 6), dtype)) for b in nodes}
-  for b in sorted(nodes, reverse=True):  # a child's id is larger than its parent's
-    if int(parent[b]) in subtree:
-      subtree[int(parent[b])] = subtree[int(parent[b])] + subtree[b]
-  dof_body = np.asarray(mx.dof_bodyid)[dofs]
-  cdof = d.cdof[dofs]
-  cols = [jnp.sum(subtree[int(b)] * cdof[i], axis=-1) if int(b) in subtree
-          else jnp.zeros((n_rows,), dtype) for i, b in enumerate(dof_body)]
-  return jnp.stack(cols, axis=1)
+  e = jnp.concatenate([jnp.concatenate([jnp.cross(p - com[body], unit), unit], axis=-1)
+                       * (sign * scale)[:, None] for p, body, sign in ends])  # (K, 6)
+  body = np.concatenate([b for _, b, _ in ends])
+  rows = np.concatenate([row for _ in ends])
+  cells = sorted({(int(b), int(r)) for b, r in zip(body, rows)})
+  cell = {c: j for j, c in enumerate(cells)}
+  to_cell = np.zeros((len(cells), len(body)))
+  to_cell[[cell[(int(b), int(r))] for b, r in zip(body, rows)], np.arange(len(body))] = 1.0
+  moves = np.stack([_ancestor_dofs(mx, b, dofs) for b, _ in cells])  # (C, D)
+  pairs = [(r, i) for r in range(n_rows) for i in range(len(dofs))
+           if any(moves[j, i] and cells[j][1] == r for j in range(len(cells)))]
+  if not pairs:
+    return jnp.zeros((n_rows, len(dofs)), dtype)
+  to_pair = np.zeros((len(pairs), len(cells)))
+  for p, (r, i) in enumerate(pairs):
+    for j, (_, rc) in enumerate(cells):
+      to_pair[p, j] = float(rc == r and moves[j, i])
+  v = jnp.asarray(to_pair @ to_cell, dtype) @ e  # (P, 6): each pair's summed 6-vector
+  vals = jnp.sum(v * d.cdof[dofs[[i for _, i in pairs]]], axis=-1)
+  place = np.zeros((n_rows * len(dofs), len(pairs)))
+  place[[r * len(dofs) + i for r, i in pairs], np.arange(len(pairs))] = 1.0
+  return (jnp.asarray(place, dtype) @ vals).reshape(n_rows, len(dofs))
 
 
 def spring_torque(mx, qpos, state: TendonState, tendons, dofs):
-  """The passive torque on ``dofs`` at zero velocity: tendon springs of ``tendons`` (every tendon
-  with a moment on the dofs must be among them, see :func:`touching`) and joint springs.
+  """The passive torque on ``dofs`` at zero velocity: the tendon springs of ``tendons`` (for
+  ``qfrc_passive``, every tendon with a spring and a moment on the dofs must be among them; see
+  :func:`touching`) and the joint springs.
 
   Args:
     mx: MJX model.

@@ -90,24 +90,21 @@ def circle(ax, ay, bx, by, sx, sy, has_side, r):
   return (jnp.where(bad, -1.0, wlen), jnp.where(bad, z, tax), jnp.where(bad, z, tay),
           jnp.where(bad, z, tbx), jnp.where(bad, z, tby))
 
-def wrap(x0, x1, gpos, gmat, r, side, has_side, sphere: bool):
-  """The tendon path from x0 to x1 around W spheres or cylinders.
+def wrap_local(p0, p1, side, r, has_side, sphere: bool):
+  """The tendon path from p0 to p1 around W spheres or cylinders, in each geom's own frame (centre
+  at the origin; a cylinder's axis is z).
 
   Args:
-    x0, x1: (W, 3) the segment's ends (world).
-    gpos: (W, 3) the geoms' centres; gmat: (W, 3, 3) their orientations (columns: axes; a
-      cylinder's axis is its z).
+    p0, p1: (W, 3) the segment's ends.
+    side: (W, 3) side sites (ignored where not ``has_side``).
     r: (W,) radii.
-    side: (W, 3) side sites (world; ignored where not ``has_side``).
     has_side: (W,) bool.
     sphere: spheres (True) or cylinders (False), static.
 
   Returns:
     ``(length, t0, t1)``: (W,) length of the wrapped part (-1: no wrap), (W, 3) the tangent points
-    (world; 0 where no wrap).
+    (0 where no wrap).
   """
-  loc = lambda x: jnp.sum(gmat * (x - gpos)[:, :, None], axis=1)  # gmat^T (x - gpos)
-  p0, p1, s = loc(x0), loc(x1), loc(side)
   near = (jnp.linalg.norm(p0, axis=-1) < _MINVAL) | (jnp.linalg.norm(p1, axis=-1) < _MINVAL)
   if sphere:
     def unit(v):
@@ -122,7 +119,7 @@ def wrap(x0, x1, gpos, gmat, r, side, has_side, sphere: bool):
     proj = lambda v: (jnp.sum(v * a0, -1), jnp.sum(v * a1, -1))
   else:
     proj = lambda v: (v[:, 0], v[:, 1])
-  (ax, ay), (bx, by), (sx, sy) = proj(p0), proj(p1), proj(s)
+  (ax, ay), (bx, by), (sx, sy) = proj(p0), proj(p1), proj(side)
   sn = jnp.sqrt(sx * sx + sy * sy)
   tiny = sn < _MINVAL
   sx = jnp.where(tiny, 1.0, sx / jnp.where(tiny, 1.0, sn)) * r
@@ -142,6 +139,27 @@ def wrap(x0, x1, gpos, gmat, r, side, has_side, sphere: bool):
     wlen = jnp.sqrt(wlen * wlen + (z1 - z0) ** 2)
     t0 = jnp.stack([tax, tay, z0], -1)
     t1 = jnp.stack([tbx, tby, z1], -1)
+  return (jnp.where(bad, -1.0, wlen), jnp.where(bad[:, None], 0.0, t0),
+          jnp.where(bad[:, None], 0.0, t1))
+
+
+def wrap(x0, x1, gpos, gmat, r, side, has_side, sphere: bool):
+  """:func:`wrap_local` of points in the world frame.
+
+  Args:
+    x0, x1: (W, 3) the segment's ends (world).
+    gpos: (W, 3) the geoms' centres; gmat: (W, 3, 3) their orientations (columns: axes).
+    r: (W,) radii.
+    side: (W, 3) side sites (world; ignored where not ``has_side``).
+    has_side: (W,) bool.
+    sphere: spheres (True) or cylinders (False), static.
+
+  Returns:
+    ``(length, t0, t1)``: (W,) length of the wrapped part (-1: no wrap), (W, 3) the tangent points
+    (world; 0 where no wrap).
+  """
+  loc = lambda x: jnp.sum(gmat * (x - gpos)[:, :, None], axis=1)  # gmat^T (x - gpos)
+  wlen, t0, t1 = wrap_local(loc(x0), loc(x1), loc(side), r, has_side, sphere)
   glob = lambda t: jnp.sum(gmat * t[:, None, :], axis=-1) + gpos
-  return (jnp.where(bad, -1.0, wlen), jnp.where(bad[:, None], 0.0, glob(t0)),
-          jnp.where(bad[:, None], 0.0, glob(t1)))
+  bad = (wlen < 0)[:, None]
+  return wlen, jnp.where(bad, 0.0, glob(t0)), jnp.where(bad, 0.0, glob(t1))

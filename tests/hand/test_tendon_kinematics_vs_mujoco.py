@@ -33,15 +33,14 @@ Relative error: ``max|a - b| / max|b|`` over one finger's whole (1000, ...) arra
 ``coupling`` per input column of C (a joint actuator's column of ones would otherwise hide the
 tendon columns, of ~0.01 m). Tolerance 1e-10 (float64), 1e-5 (float32).
 
-Measured (seed 17, 2-core CPU host, jax/mujoco of .venv):
+Measured (seed 17, 2-core CPU host, jax/mujoco of .venv; tendons, ten_J and springs by
+ftm_jax.hand.tendons):
   float64 (max over fingers): tip 1.5e-15, jac 2.0e-15, mass 7.2e-15, gravity 3.4e-15,
-          coupling 4.4e-15 (Aero), 0 (Shadow: constant moment arms), passive 3.5e-14 (Aero; the
+          coupling 6.1e-15 (Aero), 0 (Shadow: constant moment arms), passive 2.4e-14 (Aero; the
           Shadow has no spring: 0 on both sides).
-  float32: tip 7.9e-7, jac 7.5e-7, mass 3.2e-6, gravity 1.5e-6, coupling 2.2e-6 (Aero);
-          passive (Aero) 7.7e-5 on the thumb, 0.86e-5 .. 0.99e-5 on the fingers: ABOVE 1e-5
-          on the thumb (xfail, strict), see test_float32_passive_error_is_mjx_own: MJX's own
-          float32 ``mjx.passive`` at the same q has the same error (7.7e-5 on the thumb), and
-          ftm_jax maps it by S^T without adding any.
+  float32: tip 7.9e-7, jac 7.5e-7, mass 3.2e-6, gravity 1.5e-6, coupling 2.3e-6 (Aero);
+          passive (Aero) 9.2e-6 (index; thumb 3.3e-6), where MJX's own float32 ``mjx.passive``
+          at the same q is 8.6e-6 .. 7.7e-5 (thumb) off (test_float32_passive_error_is_mjx_own).
 Runtime: ~95 s on a 2-core host, nearly all of it compiling the MJX kinematics program four times
 (2 hands x 2 float types, ~20-40 s each; float32 in the subprocess runs beside float64 here); the
 1,000 configurations themselves take < 1 s in MJX and ~2 s in the C API oracle (both hands,
@@ -249,15 +248,7 @@ def test_oracle_coupling_is_minus_gear_ten_j(results, hand):
       np.testing.assert_allclose(c[:, :, col], want, rtol=0, atol=1e-15)
 
 
-_XFAIL_F32_PASSIVE = pytest.mark.xfail(strict=True, reason=(
-    "MJX float32: its own qfrc_passive of the Aero springs (spatial tendons wrapping cylinders, "
-    "k up to 4000 N/m) differs from MuJoCo C by up to 7.7e-5 relative (thumb); ftm_jax maps MJX's "
-    "value by S^T and adds no error of its own (test_float32_passive_error_is_mjx_own), so the "
-    "issue's 1e-5 is out of reach in float32"))
-CASES = [pytest.param(h, dt, f, id=f"{h}-{dt}-{f}",
-                      marks=[_XFAIL_F32_PASSIVE] if (h, dt, f) == ("aero", "float32", "passive")
-                      else [])
-         for h in HANDS for dt in DTYPES for f in FIELDS]
+CASES = [pytest.param(h, dt, f, id=f"{h}-{dt}-{f}") for h in HANDS for dt in DTYPES for f in FIELDS]
 
 
 @pytest.mark.parametrize("hand,dtype,field", CASES)
@@ -279,11 +270,11 @@ def test_matches_mujoco_c_api(results, hand, dtype, field):
 
 
 def test_float32_passive_error_is_mjx_own(results):
-  """The Aero float32 passive error is of MJX's own size: a direct float32 ``mjx.passive`` at the
+  """The Aero float32 passive error against MJX's own: a direct float32 ``mjx.passive`` at the
   same q (computed in the float32 subprocess, mapped by the oracle's S) differs from the C API by
-  more than 1e-5 relative too, and ftm_jax's float32 passive is within 1.5x that error of the C
-  API, finger by finger (float32 rounding of the two programs differs by ~1e-5 relative: the spring
-  forces k (L - L0), k up to 4000 N/m, amplify the rounding of the tendon lengths)."""
+  more than 1e-5 relative (the spring forces k (L - L0), k up to 4000 N/m, amplify the rounding of
+  the tendon lengths), and ftm_jax's float32 passive (:mod:`ftm_jax.hand.tendons`, not MJX's) is
+  within 1.5x that error of the C API, finger by finger."""
   r = results["aero", "float32"]
   raw = r["raw_passive"].astype(np.float64)
   mjx_err = {}

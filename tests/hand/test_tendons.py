@@ -5,8 +5,9 @@ Oracles:
 * MuJoCo's C API (float64): ``ten_length``, ``ten_J`` (densified by ``mju_sparse2dense``) and
   ``qfrc_passive`` at ``qvel = 0`` after ``mj_forward``, at 300 random configurations of the
   Tetheria Aero Hand (20 spatial tendons: 68 sites, 42 cylinder wraps, 26 with side sites; tendon
-  springs) in float64 (1e-10 relative) and float32 (2e-5 relative; the kinematics test holds the
-  whole finger pipeline to 1e-5 after the coupling map).
+  springs) in float64 (1e-10 relative) and float32 (1e-5 relative), float32 leaving out the
+  configurations (5 of 300) where a wrap is within 2 um of tangency, which float32 rounding
+  decides.
 * MJX's own ``wrap`` (``mujoco.mjx._src.support.wrap``) on 4,000 random spheres and cylinders with and
   without side sites (float64, 1e-12): an implementation of MuJoCo's wrapping written apart from this
   one.
@@ -41,9 +42,32 @@ def _load_aero():
     return load_hand(str(T_oracle.AERO_SPEC))
 
 
+def _wrap_margin(m, d) -> float:
+  """How far (m) the cylinder wraps are from a wrap/no-wrap transition, from the C API's positions:
+  the smallest | distance from the cylinder's axis - r | of a site that moves relative to the
+  cylinder (inside: no wrap) and of the straight site-site segment's closest point, where that is
+  inside the segment (clear of the cylinder: no wrap). Wraps whose sites are all on the cylinder's
+  body are the same at every configuration and are not counted."""
+  out = np.inf
+  for w in np.flatnonzero(m.wrap_type == int(mujoco.mjtWrap.mjWRAP_CYLINDER)):
+    s0, g, s1 = m.wrap_objid[w - 1], m.wrap_objid[w], m.wrap_objid[w + 1]
+    moving = [m.site_bodyid[s] != m.geom_bodyid[g] for s in (s0, s1)]
+    if not any(moving):
+      continue
+    rot, c, r = d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g], m.geom_size[g, 0]
+    a, b = (rot.T @ (d.site_xpos[s0] - c))[:2], (rot.T @ (d.site_xpos[s1] - c))[:2]
+    for p, mv in zip((a, b), moving):
+      if mv:
+        out = min(out, abs(np.linalg.norm(p) - r))
+    h = -np.dot(b - a, a) / max(np.dot(b - a, b - a), 1e-30)
+    if 0.0 < h < 1.0:
+      out = min(out, abs(np.linalg.norm(a + h * (b - a)) - r))
+  return out
+
+
 def _c_api(m, qs):
   d = mujoco.MjData(m)
-  out = {"length": [], "moment": [], "passive": []}
+  out = {"length": [], "moment": [], "passive": [], "margin": []}
   for q in qs:
     d.qpos[:] = q
     d.qvel[:] = 0.0
@@ -53,6 +77,7 @@ def _c_api(m, qs):
     out["length"].append(d.ten_length.copy())
     out["moment"].append(j)
     out["passive"].append(d.qfrc_passive.copy())
+    out["margin"].append(_wrap_margin(m, d))
   return {k: np.asarray(v) for k, v in out.items()}
 
 
@@ -82,9 +107,18 @@ def test_aero_tendons_equal_mujoco_c_api(dtype):
     qs = qs.astype(dtype).astype(np.float64)  # the oracle at exactly the q ftm_jax sees
     ours = _ours(mx, qs, tuple(range(m.ntendon)), np.arange(m.nv), dtype)
   ref = _c_api(m, qs)
-  tol = 1e-10 if dtype == "float64" else 2e-5
+  tol = 1e-10 if dtype == "float64" else 1e-5
+  keep = np.ones(N, bool)
+  if dtype == "float32":
+    # within 2 um of tangency (a moving site or the straight segment that close to the cylinder's
+    # surface) float32 rounding decides the wrap: e.g. whether the two tangent segments of a path
+    # with a um-long arc cross, which makes it unwrapped; the moment arms of the two outcomes
+    # differ by up to ~1e-4 relative (1.1e-4 at one of these 300 configurations). Those
+    # configurations are left out of the float32 comparison (float64 takes every one).
+    keep = ref["margin"] > 2e-6
+    assert keep.sum() >= 0.97 * N, int((~keep).sum())
   for k in ("length", "moment", "passive"):
-    assert _rel(ours[k], ref[k]) <= tol, (k, _rel(ours[k], ref[k]))
+    assert _rel(ours[k][keep], ref[k][keep]) <= tol, (k, _rel(ours[k][keep], ref[k][keep]))
   # the configurations exercise both wrapped and unwrapped cylinders
   paths = tendons._paths(mx, tuple(range(m.ntendon)))
   assert len(paths.wraps) == 42 and int((paths.wraps[:, 3] >= 0).sum()) == 26
@@ -109,6 +143,15 @@ def test_selection_is_the_full_results_block_and_touching_is_complete(x64):
   # ... so the spring torque on them from the selection is MuJoCo's qfrc_passive
   np.testing.assert_allclose(part["passive"], _c_api(m, qs)["passive"][:, dofs], rtol=0,
                              atol=1e-10 * np.abs(full["passive"]).max())
+  # the thumb's springs are the touching tendons with stiffness: th_spring0, th_spring1
+  chain = hand.finger("thumb").chain
+  assert chain.springs == tuple(t for t in tens if m.tendon_stiffness[t] != 0)
+  assert [m.tendon(t).name for t in chain.springs] == ["th_spring0", "th_spring1"]
+  sel, _ = kinematics.tendon_selection(hand.chains(("thumb",)))
+  spring_only = _ours(mx, qs, chain.springs, dofs, "float64")
+  np.testing.assert_allclose(spring_only["passive"], part["passive"], rtol=0,
+                             atol=1e-12 * np.abs(part["passive"]).max())
+  assert set(sel) == set(chain.springs) | {i.index for i in chain.inputs if i.kind == "tendon"}
 
 
 def test_fast_path_equals_mjx_tendon_and_passive(monkeypatch, x64):
