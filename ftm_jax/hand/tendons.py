@@ -178,6 +178,8 @@ def _quat_mat(q):
 def _rows(n: int, parts):
   """The (n, ...) array whose rows ``idx`` are ``values`` for each ``(idx, values)`` of ``parts``
   (static indices; rows stacked, no scatter)."""
+  if len(parts) == 1 and np.array_equal(parts[0][0], np.arange(n)):
+    return parts[0][1]
   where = {}
   for idx, values in parts:
     for k, i in enumerate(np.asarray(idx, int)):
@@ -229,29 +231,37 @@ def tendon_state(mx, d, tendons, dofs) -> TendonState:
     g, gb = w[:, 1], geom_body[w[:, 1]]
     qg = _quat_mat(mx.geom_quat[g])  # the geoms' orientations in their bodies' frames
 
-    def local(ids):  # sites in each wrap's geom frame
-      sb = site_body[ids]
-      same = np.flatnonzero(sb == gb)
-      other = np.flatnonzero(sb != gb)
+    def local(ids, k):  # sites ids[k] in the frames of wraps k's geoms
+      same = site_body[ids[k]] == gb[k]
       parts = []
-      if same.size:  # constant: Q_g^T (site_pos - geom_pos)
-        parts.append((same, mx.site_pos[ids[same]] - mx.geom_pos[g[same]]))
-      if other.size:  # R_gb^T (x_site - x_gb) - geom_pos
-        rel = world(ids[other]) - d.xpos[gb[other]]
-        parts.append((other, jnp.einsum("kji,kj->ki", d.xmat[gb[other]], rel)
-                      - mx.geom_pos[g[other]]))
-      v = _rows(n, parts)
-      return jnp.einsum("kji,kj->ki", qg, v)
-    p0, p1, side = local(w[:, 0]), local(w[:, 2]), local(np.maximum(w[:, 3], 0))
+      if same.any():  # constant: Q_g^T (site_pos - geom_pos)
+        j = k[same]
+        parts.append((np.flatnonzero(same), mx.site_pos[ids[j]] - mx.geom_pos[g[j]]))
+      if not same.all():  # Q_g^T (R_gb^T (x_site - x_gb) - geom_pos)
+        j = k[~same]
+        rel = world(ids[j]) - d.xpos[gb[j]]
+        parts.append((np.flatnonzero(~same), jnp.einsum("kji,kj->ki", d.xmat[gb[j]], rel)
+                      - mx.geom_pos[g[j]]))
+      return jnp.einsum("kji,kj->ki", qg[k], _rows(len(k), parts))
+    has_side = w[:, 3] >= 0
+    side_ids = np.where(has_side, w[:, 3], w[:, 0])  # no side site: any point (not used)
+    # wraps whose sites all sit on the geom's body are the same at every configuration: solved
+    # apart, so that they stay outside the batch
+    fixed = ((site_body[w[:, 0]] == gb) & (site_body[w[:, 2]] == gb)
+             & (site_body[side_ids] == gb))
     size = mx.geom_size[g, 0]
-    parts = []
+    parts, p0s, p1s = [], [], []
     for sphere in (False, True):
-      sel = np.flatnonzero(paths.wrap_sphere == sphere)
-      if sel.size:
-        parts.append((sel, wrapping.wrap_local(p0[sel], p1[sel], side[sel], size[sel],
-                                               jnp.asarray(w[sel, 3] >= 0), sphere)))
-    wl, t0, t1 = (_rows(n, [(sel, r[i]) for sel, r in parts]) if len(parts) > 1 else parts[0][1][i]
-                  for i in range(3))
+      for const in (True, False):
+        k = np.flatnonzero((paths.wrap_sphere == sphere) & (fixed == const))
+        if k.size:
+          p0, p1 = local(w[:, 0], k), local(w[:, 2], k)
+          parts.append((k, wrapping.wrap_local(p0, p1, local(side_ids, k), size[k],
+                                               jnp.asarray(has_side[k]), sphere)))
+          p0s.append((k, p0))
+          p1s.append((k, p1))
+    wl, t0, t1 = (_rows(n, [(k, r[i]) for k, r in parts]) for i in range(3))
+    p0, p1 = _rows(n, p0s), _rows(n, p1s)
     wrapped = wl >= 0
     norm = lambda v: jnp.linalg.norm(v, axis=-1)
     seg = jnp.where(wrapped, norm(t0 - p0) + wl + norm(p1 - t1), norm(p1 - p0))
