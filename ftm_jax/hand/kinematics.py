@@ -182,10 +182,11 @@ def finite_tangents(fn):
   Spatial-tendon wrapping (:mod:`ftm_jax.hand.wrapping`, and MJX's ``wrap_circle`` where
   :mod:`ftm_jax.hand.tendons` does not apply) has isolated configurations where the derivative of a
   tendon's length in the routing (sites, wrapping radii) is not finite: a tangent point at a wrap
-  transition (on the Tetheria Aero thumb, one of a few thousand sampled configurations). There the tangent of
-  every output of that configuration is taken as 0 (the derivative of that configuration's
-  contribution is dropped; the others are exact); the primal values are unchanged. Batch ``fn``
-  (e.g. ``jax.vmap``) before wrapping it, so the replacement is per configuration and per entry.
+  transition (on the Tetheria Aero thumb, one of a few thousand sampled configurations). There the
+  tangent of every output of that configuration is taken as 0 (the derivative of that
+  configuration's contribution is dropped; the others are exact); the primal values are unchanged.
+  Batch ``fn`` (e.g. ``jax.vmap``) before wrapping it, so the replacement is per configuration and
+  per entry.
 
   Args:
     fn: a function of arrays (pytrees) to arrays (pytrees).

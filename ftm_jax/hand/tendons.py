@@ -36,7 +36,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -129,7 +128,7 @@ class _Paths(NamedTuple):
   wrap_row: np.ndarray
   wrap_div: np.ndarray
   wrap_sphere: np.ndarray  # (W,) bool
-  fixed: list            # (row, qpos adr, dof adr or -1, coef) of fixed tendons' joints
+  fixed: list            # (row, qpos adr, dof adr, coef) of the fixed tendons' joints
 
 
 def _paths(mx, tendons) -> _Paths:
@@ -247,13 +246,13 @@ def tendon_state(mx, d, tendons, dofs) -> TendonState:
     side_ids = np.where(has_side, w[:, 3], w[:, 0])  # no side site: any point (not used)
     # wraps whose sites all sit on the geom's body are the same at every configuration: solved
     # apart, so that they stay outside the batch
-    fixed = ((site_body[w[:, 0]] == gb) & (site_body[w[:, 2]] == gb)
-             & (site_body[side_ids] == gb))
+    on_one_body = ((site_body[w[:, 0]] == gb) & (site_body[w[:, 2]] == gb)
+                   & (site_body[side_ids] == gb))
     size = mx.geom_size[g, 0]
     parts, p0s, p1s = [], [], []
     for sphere in (False, True):
       for const in (True, False):
-        k = np.flatnonzero((paths.wrap_sphere == sphere) & (fixed == const))
+        k = np.flatnonzero((paths.wrap_sphere == sphere) & (on_one_body == const))
         if k.size:
           p0, p1 = local(w[:, 0], k), local(w[:, 2], k)
           parts.append((k, wrapping.wrap_local(p0, p1, local(side_ids, k), size[k],

@@ -238,3 +238,52 @@ def test_wrap_invariants(x64):
       :, None] * gmat[:, :, 2], axis=1)
   np.testing.assert_allclose(radial(t0)[wrapped], r[wrapped], rtol=1e-12)
   np.testing.assert_allclose(radial(t1)[wrapped], r[wrapped], rtol=1e-12)
+
+
+_SMALL = """<mujoco><compiler angle="radian"/><worldbody>
+ <body name="base"><geom size=".01" mass=".1"/><site name="a0" pos="0 .01 0"/><site name="a1" pos="0 -.01 .0"/>
+  <body name="l1" pos="0 0 .05"><joint name="j1" type="hinge" axis="1 0 0" range="-1 1" stiffness="0.3" springref="0.2"/>
+   <geom type="capsule" fromto="0 0 0 0 0 .04" size=".005" mass=".05"/>
+   <geom name="ball" type="sphere" size=".008" pos="0 0 0" contype="0" conaffinity="0"/>
+   <site name="side1" pos="0 .02 0"/><site name="b0" pos="0 .006 .03"/><site name="b1" pos="0 -.006 .03"/>
+   <body name="l2" pos="0 0 .04"><joint name="j2" type="hinge" axis="1 0 0" range="-1.2 1.2"/>
+    <geom type="capsule" fromto="0 0 0 0 0 .03" size=".004" mass=".03"/>
+    <geom name="cyl" type="cylinder" size=".006 .01" euler="0 90 0" contype="0" conaffinity="0"/>
+    <site name="c0" pos="0 .005 .025"/><site name="c1" pos="0 -.005 .025"/>
+   </body></body></body></worldbody>
+ <tendon>
+  <spatial name="wrap_sphere" stiffness="50" springlength="0.05 0.07">
+   <site site="a0"/><geom geom="ball" sidesite="side1"/><site site="b0"/></spatial>
+  <spatial name="pulley" stiffness="20" springlength="0.03">
+   <site site="a1"/><site site="b1"/><pulley divisor="2"/><site site="b1"/><geom geom="cyl"/><site site="c1"/>
+   <pulley divisor="2"/><site site="b1"/><site site="c0"/></spatial>
+  <fixed name="fx" stiffness="5" springlength="-0.1 0.1"><joint joint="j1" coef="1"/><joint joint="j2" coef="-0.5"/></fixed>
+ </tendon></mujoco>"""
+
+
+def test_pulleys_spheres_fixed_tendons_and_springs_equal_c_api(x64):
+  """A two-link model beside the Aero's cylinders: a sphere wrap with a side site, a branching
+  spatial tendon with pulleys (divisor 2) and a cylinder wrap, a fixed tendon with a deadband
+  spring (springlength -0.1 0.1) and a joint spring about springref: every length, ten_J entry and
+  qfrc_passive equals the C API to 1e-12 relative, at 200 configurations."""
+  m = mujoco.MjModel.from_xml_string(_SMALL)
+  mjx = kinematics.mjx_import.mjx()
+  mx = mjx.put_model(m)
+  assert tendons.supported(mx, [0, 1]) is None
+  rng = np.random.default_rng(11)
+  qs = rng.uniform(m.jnt_range[:, 0], m.jnt_range[:, 1], (200, m.nq))
+  ours = _ours(mx, qs, (0, 1, 2), np.arange(m.nv), "float64")
+  ref = _c_api(m, qs)
+  for k in ("length", "moment", "passive"):
+    assert _rel(ours[k], ref[k]) <= 1e-12, (k, _rel(ours[k], ref[k]))
+  # the deadband spring is slack at some configurations and pulls at others; the sphere is
+  # wrapped at some (the C API's path of the tendon has its two tangent points) and not at others
+  fixed_len = ref["length"][:, 2]
+  assert np.any(np.abs(fixed_len) < 0.1) and np.any(np.abs(fixed_len) > 0.1)
+  d = mujoco.MjData(m)
+  wraps = []
+  for q in qs:
+    d.qpos[:] = q
+    mujoco.mj_forward(m, d)
+    wraps.append(int(d.ten_wrapnum[0]) > 2)
+  assert 0 < sum(wraps) < len(wraps)
