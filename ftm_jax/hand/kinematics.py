@@ -1,13 +1,14 @@
 """Fingertip positions, translational Jacobians, finger mass matrices, tendon moment arms and passive
-torques from MuJoCo MJX, in each finger's independent coordinates.
+torques of a MuJoCo model, in each finger's independent coordinates.
 
-Only the MJX steps the metrics need run: ``kinematics`` (body poses), ``com_pos`` (composite inertias
-and motion axes), ``crb`` and ``full_m`` (mass matrix), ``jac`` (point Jacobian); when a finger is
-driven by MJCF tendons or has springs, the tendon lengths, their Jacobian ``ten_J`` and the passive
-torque at zero velocity: :mod:`ftm_jax.hand.tendons` for just the tendons and dofs the fingers need
-(where it applies), else MJX's ``tendon`` and ``passive`` over the whole model; and, when gravity is
-asked for, ``com_vel`` and ``rne`` (the bias force at zero velocity is ``G(q)``). No collision
-detection, no constraint solve. Results are in the hand frame.
+Tips, Jacobians, mass matrices and gravity torques come from :mod:`ftm_jax.hand.rigid` (only the
+chains' bodies and dofs, the batch as the minor axis; MuJoCo's definitions) where every body involved
+moves by hinge and slide joints, else from MJX's ``kinematics``, ``com_pos``, ``crb``, ``full_m``,
+``jac`` and (for gravity) ``com_vel`` and ``rne``. When a finger is driven by MJCF tendons or has
+springs, the tendon lengths, their Jacobian ``ten_J`` and the passive torque at zero velocity come
+after ``mjx.kinematics`` and ``com_pos``: :mod:`ftm_jax.hand.tendons` for just the tendons and dofs
+the fingers need (where it applies), else MJX's ``tendon`` and ``passive`` over the whole model. No
+collision detection, no constraint solve. Results are in the hand frame.
 
 A finger whose joints are coupled (:class:`~ftm_jax.hand.chain.JointCoupling`, ``q = q(u)``) is
 described in its k independent coordinates u with ``S = dq/du``: Jacobian ``J S``, mass matrix
@@ -31,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ftm_jax import cache
-from ftm_jax.hand import mjx_import, tendons
+from ftm_jax.hand import mjx_import, rigid, tendons
 from ftm_jax.hand.chain import FingerChain, HandFrame, assemble_qpos
 from ftm_jax.hand.model import Hand
 
@@ -66,7 +67,12 @@ class FingerKinematics(NamedTuple):
 
 def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotation, frame_origin,
                          *, mass: bool = True, gravity: bool = False):
-  """All listed fingers' kinematics from one full configuration ``qpos`` (nq,) in one MJX pass.
+  """All listed fingers' kinematics from one full configuration ``qpos`` (nq,) in one pass.
+
+  Tips, Jacobians, mass matrices and gravity torques come from :mod:`ftm_jax.hand.rigid` where it
+  applies (only the chains' bodies and dofs), else from MJX (``kinematics``, ``com_pos``, ``crb``,
+  ``full_m``, ``jac``, ``rne``); the tendon terms from :func:`_tendon_terms` (after
+  ``mjx.kinematics`` and ``com_pos``).
 
   Args:
     mx: MJX model.
@@ -80,42 +86,122 @@ def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotati
   Returns:
     A tuple of :class:`FingerKinematics`, one per finger.
   """
+  dtype = qpos.dtype
+  moments = passive = None
+  if _needs_tendons(chains) or rigid.supported(mx, chains) is not None:
+    mjx = mjx_import.mjx()
+    d = mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=qpos))
+    d = mjx.com_pos(mx, d)
+    moments, passive = _tendon_terms(mx, d, qpos, chains)
+  if rigid.supported(mx, chains) is None:
+    terms = rigid.chain_terms(mx, chains, lambda j: qpos[int(mx.jnt_qposadr[j])], mass=mass,
+                              gravity=gravity)
+  else:
+    terms = _mjx_terms(mx, d, chains, mass, gravity)
+  out = []
+  for f, t in zip(chains, terms):
+    m = len(f.dof_adr)
+    mm = t.mass if mass else jnp.zeros((m, m), dtype)
+    g = t.gravity if gravity else jnp.zeros((m,), dtype)
+    c = None if f.inputs is None else input_moments(f, moments(np.asarray(f.dof_adr)), dtype)
+    p = passive(np.asarray(f.dof_adr)) if f.passive else None
+    out.append(_in_frame(f, qpos[np.asarray(f.qpos_adr)], t.tip, t.jac, mm, g, c, p,
+                         frame_rotation, frame_origin))
+  return tuple(out)
+
+
+def _needs_tendons(chains) -> bool:
+  return any(f.passive or f.inputs is not None for f in chains)
+
+
+def _mjx_terms(mx, d, chains, mass: bool, gravity: bool):
+  """:class:`~ftm_jax.hand.rigid.ChainTerms` from MJX (any joint types)."""
   mjx = mjx_import.mjx()
-  d = mjx.make_data(mx).replace(qpos=qpos)
-  d = mjx.kinematics(mx, d)
-  d = mjx.com_pos(mx, d)
-  dtype = d.xpos.dtype
-  moments, passive = _tendon_terms(mx, d, qpos, chains)
-  full = None
+  full = bias = None
   if mass:
-    d = mjx.crb(mx, d)
-    full = mjx.full_m(mx, d)
-  bias = None
+    full = mjx.full_m(mx, mjx.crb(mx, d))
   if gravity:
-    d = mjx.com_vel(mx, d)
-    d = mjx.rne(mx, d)
-    bias = d.qfrc_bias
-  rot = jnp.asarray(frame_rotation, dtype)
-  org = jnp.asarray(frame_origin, dtype)
+    bias = mjx.rne(mx, mjx.com_vel(mx, d)).qfrc_bias
   out = []
   for f in chains:
-    point = d.xpos[f.tip_body] + d.xmat[f.tip_body] @ jnp.asarray(f.tip_offset, dtype)
+    point = d.xpos[f.tip_body] + d.xmat[f.tip_body] @ jnp.asarray(f.tip_offset, d.xpos.dtype)
     jacp, _ = mjx.jac(mx, d, point, f.tip_body)  # (nv, 3)
     dof = np.asarray(f.dof_adr)
-    m = len(dof)
-    jw = jacp[dof, :].T
-    mm = full[np.ix_(dof, dof)] if mass else jnp.zeros((m, m), dtype)
-    g = bias[dof] if gravity else jnp.zeros((m,), dtype)
-    c = None if f.inputs is None else input_moments(f, moments(dof), dtype)
-    p = passive(dof) if f.passive else None
-    if f.coupling is not None:
-      qf = qpos[np.asarray(f.qpos_adr)]
-      s_mat = jax.jacfwd(f.coupling.expand)(f.coupling.reduce(qf))  # (m, k): dq/du
-      jw, mm, g = jw @ s_mat, s_mat.T @ mm @ s_mat, s_mat.T @ g
-      c = None if c is None else s_mat.T @ c
-      p = None if p is None else s_mat.T @ p
-    out.append(FingerKinematics(rot.T @ (point - org), rot.T @ jw, mm, g, c, p))
+    out.append(rigid.ChainTerms(point, jacp[dof, :].T, full[np.ix_(dof, dof)] if mass else None,
+                                bias[dof] if gravity else None))
   return tuple(out)
+
+
+def _in_frame(f: FingerChain, qf, tip, jac, mm, g, c, p, frame_rotation, frame_origin):
+  """One configuration's :class:`FingerKinematics` in the hand frame and the chain's independent
+  coordinates (``S = dq/du`` of its coupling)."""
+  dtype = tip.dtype
+  rot = jnp.asarray(frame_rotation, dtype)
+  org = jnp.asarray(frame_origin, dtype)
+  if f.coupling is not None:
+    s_mat = jax.jacfwd(f.coupling.expand)(f.coupling.reduce(qf))  # (m, k): dq/du
+    jac, mm, g = jac @ s_mat, s_mat.T @ mm @ s_mat, s_mat.T @ g
+    c = None if c is None else s_mat.T @ c
+    p = None if p is None else s_mat.T @ p
+  return FingerKinematics(rot.T @ (tip - org), rot.T @ jac, mm, g, c, p)
+
+
+def batch_kinematics(mx, frame: HandFrame, chains: tuple[FingerChain, ...], qs, *,
+                     mass: bool = True, gravity: bool = False):
+  """:func:`chain_kinematics` of a batch: ``qs`` one (B, m_f) array per chain (leading batch), the
+  results :class:`FingerKinematics` with a leading batch.
+
+  Where :mod:`ftm_jax.hand.rigid` applies, tips, Jacobians, mass matrices and gravity torques are
+  computed with the batch as the minor axis (several times faster on a CPU than the vmapped MJX
+  pass) and the tendon terms, if any, per configuration (``jax.vmap`` of ``mjx.kinematics``,
+  ``com_pos`` and :func:`_tendon_terms`); else ``jax.vmap`` of :func:`chain_kinematics`.
+  """
+  if rigid.supported(mx, chains) is not None:
+    return jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=mass,
+                                                gravity=gravity))(*qs)
+  dtype = mx.body_pos.dtype
+  b = qs[0].shape[0]
+  qs = tuple(q.astype(dtype) for q in qs)
+  column = {}
+  for f, q in zip(chains, qs):
+    for i, adr in enumerate(f.qpos_adr):
+      column[int(adr)] = (q, i)
+
+  def joint_value(j):
+    adr = int(mx.jnt_qposadr[j])
+    if adr in column:
+      q, i = column[adr]
+      return q[:, i]
+    return jnp.full((b,), frame.qpos0[adr], dtype)
+
+  terms = rigid.chain_terms(mx, chains, joint_value, mass=mass, gravity=gravity)
+  cs = ps = (None,) * len(chains)
+  if _needs_tendons(chains):
+    cs, ps = jax.vmap(lambda *q: _chain_tendon_terms(mx, frame, chains, q))(*qs)
+  lead = lambda x: jnp.moveaxis(x, -1, 0)
+  out = []
+  for f, q, t, c, p in zip(chains, qs, terms, cs, ps):
+    m = len(f.dof_adr)
+    mm = lead(t.mass) if mass else jnp.zeros((b, m, m), dtype)
+    g = lead(t.gravity) if gravity else jnp.zeros((b, m), dtype)
+    out.append(jax.vmap(lambda qf, tip, jac, mm, g, c, p, f=f: _in_frame(
+        f, qf, tip, jac, mm, g, c, p, frame.rotation, frame.origin))(
+            q, lead(t.tip), lead(t.jac), mm, g, c, p))
+  return tuple(out)
+
+
+def _chain_tendon_terms(mx, frame, chains, qs):
+  """One configuration's per-chain ``C(q)`` (m, n) and passive torques (m,) in joint coordinates
+  (None where a chain has none), after ``mjx.kinematics`` and ``com_pos``."""
+  mjx = mjx_import.mjx()
+  dtype = mx.body_pos.dtype
+  qpos = assemble_qpos(frame, chains, qs, dtype)
+  d = mjx.com_pos(mx, mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=qpos)))
+  moments, passive = _tendon_terms(mx, d, qpos, chains)
+  cs = tuple(None if f.inputs is None else input_moments(f, moments(np.asarray(f.dof_adr)), dtype)
+             for f in chains)
+  ps = tuple(passive(np.asarray(f.dof_adr)) if f.passive else None for f in chains)
+  return cs, ps
 
 
 def tendon_selection(chains) -> tuple[tuple[int, ...], np.ndarray]:
