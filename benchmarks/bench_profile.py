@@ -7,7 +7,12 @@ configurations (key ``--seed``), paper voxel 2 mm. Stages (each its own compiled
 inputs made beforehand and kept in memory, so each time is of that stage alone):
 
 * ``candidates``: the chunk's configurations (Halton points scaled to the joint limits);
-* ``kinematics``: the MJX pass of the whole hand (tips, Jacobians, mass matrices of every finger);
+* ``kinematics``: the whole hand's tips, Jacobians and mass matrices as the map computes them
+  (:mod:`ftm_jax.hand.rigid`, vmapped); ``kinematics, MJX pass``: the same from MJX's vmapped
+  whole-model pass (the earlier path, for comparison in the same run; not in the pipeline);
+* ``<finger> bounds``: what the map's exact pruning computes for every candidate (the prepared
+  zonotopes and the upper bounds of FI, R and the score from the default 10 + 4 generator pairs;
+  not in the pipeline, which evaluates every candidate in full);
 * ``<finger> FI``: the peak forces along the finger's directions and their weighted mean (eq. 17);
 * ``<finger> R(P_acc)``: the acceleration radius (eq. 20);
 * ``<finger> JLI``: the joint-limit index (eq. 23);
@@ -73,12 +78,15 @@ def _profile_case(case: dict) -> dict:
   import jax
   import jax.numpy as jnp
   from ftm_jax.geometry import linalg
-  from ftm_jax.hand.kinematics import chain_kinematics
+  from ftm_jax.hand import kinematics, mjx_import
+  from ftm_jax.hand.chain import assemble_qpos
   from ftm_jax.hand.model import load_hand
   from ftm_jax.maps import build as mb
   from ftm_jax.maps import candidates as cand
   from ftm_jax.maps import selection
   from ftm_jax.maps.grid import make_grid
+  from ftm_jax.maps import pruning
+  from ftm_jax.metrics import bounds as pb
   from ftm_jax.metrics import composite, force, front, joint_limits
   from ftm_jax.metrics.spec import merge_parallel_tendons
 
@@ -112,11 +120,21 @@ def _profile_case(case: dict) -> dict:
   qs = timed("candidates", lambda sp, key: tuple(
       cand.sample_configurations(key, chunk, chunk, chains, sp, dtype)), specs, k_run)
 
-  def kin(mx, qs):
-    out = jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=True))(*qs)
+  def kin(mx, qs):  # the map's path (ftm_jax.hand.rigid)
+    out = cand.kinematics_batch(mx, frame, chains, qs, gravity=False)
     return tuple((k.tip, k.jac, k.mass) for k in out)
 
+  def kin_mjx(mx, qs):  # the same from MJX's whole-model pass, vmapped (the earlier path)
+    def one(*q):
+      mjx = mjx_import.mjx()
+      qpos = assemble_qpos(frame, chains, q, dtype)
+      d = mjx.com_pos(mx, mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=qpos)))
+      return tuple((t.tip, t.jac, t.mass) for t in kinematics._mjx_terms(mx, d, chains, True,
+                                                                         False))
+    return jax.vmap(one)(*qs)
+
   kins = timed("kinematics", kin, mx, qs)
+  timed("kinematics, MJX pass", kin_mjx, mx, qs)
   assessed = []
   move = lambda x: jnp.moveaxis(x, 0, -1)
   for n, spec, full, q, (_, jac, mass) in zip(names, specs, full_specs, qs, kins):
@@ -136,6 +154,15 @@ def _profile_case(case: dict) -> dict:
     def jli(spec, qt):
       return linalg.prod_leading(joint_limits.joint_penalty(qt, spec.q_min, spec.q_max))
 
+    def upper(spec, jt, mt, qt):  # what the pruning computes for every candidate
+      prep = pb.prepare(spec, jt, mt)
+      table = pb.pairs(spec.num_tendons)
+      settings = pruning.PruneSettings()
+      fi_ub, r_ub = pb.upper_bounds(prep, spec.weights, table[:settings.force_pairs],
+                                    table[:settings.acc_pairs])
+      return fi_ub * r_ub * joint_limits.joint_limit_index_batched(qt, spec.q_min, spec.q_max)
+
+    timed(f"{n} bounds", upper, spec, jt, mt, qt, finger=n)
     timed(f"{n} FI", fi, spec, jt, c, d, finger=n)
     timed(f"{n} R(P_acc)", radius, spec, jt, mt, c, finger=n)
     timed(f"{n} JLI", jli, spec, qt, finger=n)
@@ -150,7 +177,8 @@ def _profile_case(case: dict) -> dict:
   timed("selection", select_function(grids), states, qs, kins, tuple(assessed))
   memory = common.memory_snapshot()
   n_chunks = -(-case["candidates"] // chunk)
-  parts = [k for k in stages if "metrics" not in k]  # the fused rows overlap their parts
+  parts = [k for k in stages if "metrics" not in k and "bounds" not in k
+           and k != "kinematics, MJX pass"]
   pipeline = ["candidates", "kinematics", "selection"] + [f"{n} metrics" for n in names]
   for v in stages.values():
     v["scaled_to_candidates_s"] = v["per_chunk_median_s"] * n_chunks

@@ -2,7 +2,7 @@
 torques of a MuJoCo model, in each finger's independent coordinates.
 
 Tips, Jacobians, mass matrices and gravity torques come from :mod:`ftm_jax.hand.rigid` (only the
-chains' bodies and dofs, the batch as the minor axis; MuJoCo's definitions) where every body involved
+chains' bodies and dofs; MuJoCo's definitions) where every body involved
 moves by hinge and slide joints, else from MJX's ``kinematics``, ``com_pos``, ``crb``, ``full_m``,
 ``jac`` and (for gravity) ``com_vel`` and ``rne``. When a finger is driven by MJCF tendons or has
 springs, the tendon lengths, their Jacobian ``ten_J`` and the passive torque at zero velocity come
@@ -144,64 +144,6 @@ def _in_frame(f: FingerChain, qf, tip, jac, mm, g, c, p, frame_rotation, frame_o
     c = None if c is None else s_mat.T @ c
     p = None if p is None else s_mat.T @ p
   return FingerKinematics(rot.T @ (tip - org), rot.T @ jac, mm, g, c, p)
-
-
-def batch_kinematics(mx, frame: HandFrame, chains: tuple[FingerChain, ...], qs, *,
-                     mass: bool = True, gravity: bool = False):
-  """:func:`chain_kinematics` of a batch: ``qs`` one (B, m_f) array per chain (leading batch), the
-  results :class:`FingerKinematics` with a leading batch.
-
-  Where :mod:`ftm_jax.hand.rigid` applies, tips, Jacobians, mass matrices and gravity torques are
-  computed with the batch as the minor axis (several times faster on a CPU than the vmapped MJX
-  pass) and the tendon terms, if any, per configuration (``jax.vmap`` of ``mjx.kinematics``,
-  ``com_pos`` and :func:`_tendon_terms`); else ``jax.vmap`` of :func:`chain_kinematics`.
-  """
-  if rigid.supported(mx, chains) is not None:
-    return jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=mass,
-                                                gravity=gravity))(*qs)
-  dtype = mx.body_pos.dtype
-  b = qs[0].shape[0]
-  qs = tuple(q.astype(dtype) for q in qs)
-  column = {}
-  for f, q in zip(chains, qs):
-    for i, adr in enumerate(f.qpos_adr):
-      column[int(adr)] = (q, i)
-
-  def joint_value(j):
-    adr = int(mx.jnt_qposadr[j])
-    if adr in column:
-      q, i = column[adr]
-      return q[:, i]
-    return jnp.full((b,), frame.qpos0[adr], dtype)
-
-  terms = rigid.chain_terms(mx, chains, joint_value, mass=mass, gravity=gravity)
-  cs = ps = (None,) * len(chains)
-  if _needs_tendons(chains):
-    cs, ps = jax.vmap(lambda *q: _chain_tendon_terms(mx, frame, chains, q))(*qs)
-  lead = lambda x: jnp.moveaxis(x, -1, 0)
-  out = []
-  for f, q, t, c, p in zip(chains, qs, terms, cs, ps):
-    m = len(f.dof_adr)
-    mm = lead(t.mass) if mass else jnp.zeros((b, m, m), dtype)
-    g = lead(t.gravity) if gravity else jnp.zeros((b, m), dtype)
-    out.append(jax.vmap(lambda qf, tip, jac, mm, g, c, p, f=f: _in_frame(
-        f, qf, tip, jac, mm, g, c, p, frame.rotation, frame.origin))(
-            q, lead(t.tip), lead(t.jac), mm, g, c, p))
-  return tuple(out)
-
-
-def _chain_tendon_terms(mx, frame, chains, qs):
-  """One configuration's per-chain ``C(q)`` (m, n) and passive torques (m,) in joint coordinates
-  (None where a chain has none), after ``mjx.kinematics`` and ``com_pos``."""
-  mjx = mjx_import.mjx()
-  dtype = mx.body_pos.dtype
-  qpos = assemble_qpos(frame, chains, qs, dtype)
-  d = mjx.com_pos(mx, mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=qpos)))
-  moments, passive = _tendon_terms(mx, d, qpos, chains)
-  cs = tuple(None if f.inputs is None else input_moments(f, moments(np.asarray(f.dof_adr)), dtype)
-             for f in chains)
-  ps = tuple(passive(np.asarray(f.dof_adr)) if f.passive else None for f in chains)
-  return cs, ps
 
 
 def tendon_selection(chains) -> tuple[tuple[int, ...], np.ndarray]:

@@ -1,11 +1,10 @@
 """Fingertip positions, point Jacobians, mass matrices and gravity torques of the finger chains, from
-the MJX model's arrays, for a batch that trails (every array ``(..., *batch)``).
+the MJX model's arrays, at one configuration (vmap it for a batch).
 
-MJX's ``kinematics``, ``com_pos``, ``crb``, ``full_m`` and ``jac`` work on one configuration of the
-whole model (vmapped over a batch, each small matrix product is a loop over a leading batch axis)
-and return every body, the whole (nv, nv) mass matrix and (nv, 3) point Jacobians. A finger's
-metrics need its tip, its Jacobian on its own dofs and the block of M on them. This module computes
-exactly those, with the batch as the minor axis of every array (elementwise loops over it):
+MJX's ``kinematics``, ``com_pos``, ``crb``, ``full_m`` and ``jac`` place every body of the model and
+return the whole (nv, nv) mass matrix and (nv, 3) point Jacobians. A finger's metrics need its tip,
+its Jacobian on its own dofs and the block of M on them. This module computes exactly those, for
+only the bodies the chains involve:
 
 * body poses (MuJoCo's ``mj_kinematics``): ``x_b = x_p + R_p pos_b``, ``R_b = R_p R(quat_b)``, then
   per joint a hinge rotates about its anchor by ``q - qpos0`` (``R_b <- R_b R(axis, q - qpos0)``,
@@ -36,7 +35,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -45,13 +43,13 @@ _GRAVITY_BIT = 128  # mjDSBL_GRAVITY
 
 
 class ChainTerms(NamedTuple):
-  """One chain's terms, trailing batch.
+  """One chain's terms at one configuration.
 
   Attributes:
-    tip: (3, *batch) fingertip in world (m).
-    jac: (3, m, *batch) translational Jacobian on the chain's dofs.
-    mass: (m, m, *batch) the block of the mass matrix on them (armature included), or None.
-    gravity: (m, *batch) gravity torque ``G(q)`` on them, or None.
+    tip: (3,) fingertip in world (m).
+    jac: (3, m) translational Jacobian on the chain's dofs.
+    mass: (m, m) the block of the mass matrix on them (armature included), or None.
+    gravity: (m,) gravity torque ``G(q)`` on them, or None.
   """
   tip: jnp.ndarray
   jac: jnp.ndarray
@@ -112,9 +110,9 @@ def supported(mx, chains) -> str | None:
   return None
 
 
-# Vectors are 3-tuples and matrices 3-tuples of rows of (*batch) arrays or scalars: every operation
-# is elementwise over the batch and nothing is stacked but the outputs (XLA:CPU materialises every
-# stacked intermediate; in this form the 2^14 chunk of a whole-hand pass costs a fraction of it).
+# Poses are (3,) and (3, 3) array ops; the dynamics take their entries as 3-tuples and rows of
+# scalars, and only the outputs are stacked, by one concatenate (vmapped, every operation is then
+# elementwise over the batch; nested stacks of such expressions are far slower on XLA:CPU).
 
 
 def _vec(x):
@@ -150,23 +148,41 @@ def _matmul(a, b):
   return tuple((_dot(r, cols[0]), _dot(r, cols[1]), _dot(r, cols[2])) for r in a)
 
 
-def _quat_mat(q):
-  """Rotation matrix of a unit quaternion (w, x, y, z)."""
-  w, x, y, z = q[0], q[1], q[2], q[3]
-  return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-          (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-          (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+def _quat_mats(q):
+  """Rotation matrices (n, 3, 3) of unit quaternions (n, 4) (w, x, y, z), as one array op."""
+  w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+  return jnp.stack([
+      jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+      jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+      jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
 
 
-def _axis_angle(axis, angle):
-  """Rotation matrix about a unit axis by ``angle`` (*batch): the matrix of MuJoCo's
-  ``mju_axisAngle2Quat`` (Rodrigues' formula)."""
+def _rows(m):
+  """A (3, 3) array as rows of scalars."""
+  return tuple(_vec(m[i]) for i in range(3))
+
+
+class _Joints(NamedTuple):
+  """Per joint, the arrays of Rodrigues' formula ``R = c I + s K + (1 - c) a a^T`` (MuJoCo's
+  ``mju_axisAngle2Quat``): K (njnt, 3, 3) the cross-product matrix of the axis, O its outer
+  product."""
+  skew: jnp.ndarray
+  outer: jnp.ndarray
+
+
+def _joint_arrays(mx) -> _Joints:
+  a = mx.jnt_axis
+  zero = jnp.zeros_like(a[:, 0])
+  skew = jnp.stack([jnp.stack([zero, -a[:, 2], a[:, 1]], -1),
+                    jnp.stack([a[:, 2], zero, -a[:, 0]], -1),
+                    jnp.stack([-a[:, 1], a[:, 0], zero], -1)], -2)
+  return _Joints(skew, a[:, :, None] * a[:, None, :])
+
+
+def _axis_angle(joints: _Joints, j: int, angle):
+  """Rotation matrix (3, 3) about joint j's axis by ``angle``."""
   c, s = jnp.cos(angle), jnp.sin(angle)
-  t = 1 - c
-  x, y, z = axis[0], axis[1], axis[2]
-  return ((c + t * x * x, t * x * y - s * z, t * x * z + s * y),
-          (t * x * y + s * z, c + t * y * y, t * y * z - s * x),
-          (t * x * z - s * y, t * y * z + s * x, c + t * z * z))
+  return c * jnp.eye(3, dtype=c.dtype) + s * joints.skew[j] + (1 - c) * joints.outer[j]
 
 
 class _Dof(NamedTuple):
@@ -177,33 +193,33 @@ class _Dof(NamedTuple):
 
 
 def _poses(mx, need, joint_value):
-  """Body poses and dof axes (mj_kinematics) of the bodies ``need``; ``joint_value(j)`` gives joint
-  j's qpos (*batch)."""
+  """Body poses (as 3-tuples and rows) and dof axes (mj_kinematics) of the bodies ``need``;
+  ``joint_value(j)`` gives joint j's qpos (a scalar)."""
   parent = np.asarray(mx.body_parentid)
-  xpos = {0: (0.0, 0.0, 0.0)}
-  xmat = {0: ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))}
+  dt = mx.body_pos.dtype
+  bq = _quat_mats(mx.body_quat)
+  joints = _joint_arrays(mx)
+  xpos = {0: jnp.zeros((3,), dt)}
+  xmat = {0: jnp.eye(3, dtype=dt)}
   dofs = {}
   for b in need:
     p = int(parent[b])
-    pos = _add(xpos[p], _matvec(xmat[p], _vec(mx.body_pos[b])))
-    mat = _matmul(xmat[p], _quat_mat(mx.body_quat[b]))
     start, num = int(mx.body_jntadr[b]), int(mx.body_jntnum[b])
+    values = {j: jnp.asarray(joint_value(j)) for j in range(start, start + num)}
+    pos = xpos[p] + xmat[p] @ mx.body_pos[b]
+    mat = xmat[p] @ bq[b]
     for j in range(start, start + num):
-      jpos, jaxis = _vec(mx.jnt_pos[j]), _vec(mx.jnt_axis[j])
-      axis = _matvec(mat, jaxis)
-      anchor = _add(pos, _matvec(mat, jpos))
-      dq = jnp.asarray(joint_value(j)) - mx.qpos0[int(mx.jnt_qposadr[j])]
+      axis, anchor = mat @ mx.jnt_axis[j], pos + mat @ mx.jnt_pos[j]
+      dq = values[j] - mx.qpos0[int(mx.jnt_qposadr[j])]
       hinge = int(mx.jnt_type[j]) == _HINGE
       if hinge:
-        mat = _matmul(mat, _axis_angle(jaxis, dq))
-        pos = _sub(anchor, _matvec(mat, jpos))
+        mat = mat @ _axis_angle(joints, j, dq)
+        pos = anchor - mat @ mx.jnt_pos[j]
       else:
-        pos = _add(pos, _scale(dq, axis))
-      dofs[int(mx.jnt_dofadr[j])] = _Dof(axis, anchor, hinge)
+        pos = pos + dq * axis
+      dofs[int(mx.jnt_dofadr[j])] = _Dof(_vec(axis), _vec(anchor), hinge)
     xpos[b], xmat[b] = pos, mat
-  xpos, xmat, axes = jax.lax.optimization_barrier(
-      (xpos, xmat, {d: (v.axis, v.anchor) for d, v in dofs.items()}))
-  return xpos, xmat, {d: _Dof(*axes[d], v.hinge) for d, v in dofs.items()}
+  return ({b: _vec(v) for b, v in xpos.items()}, {b: _rows(v) for b, v in xmat.items()}, dofs)
 
 
 def _motion(dof: _Dof, point):
@@ -214,11 +230,11 @@ def _motion(dof: _Dof, point):
   return None, dof.axis
 
 
-def _body_inertia(mx, b: int, xpos, xmat):
+def _body_inertia(mx, b: int, xpos, xmat, iquat):
   """Body b's mass, centre of mass and rotational inertia about it in world (6 entries xx, yy,
   zz, xy, xz, yz)."""
   com = _add(xpos[b], _matvec(xmat[b], _vec(mx.body_ipos[b])))
-  rot = _matmul(xmat[b], _quat_mat(mx.body_iquat[b]))
+  rot = _matmul(xmat[b], _rows(iquat[b]))
   d = _vec(mx.body_inertia[b])
   e = lambda i, j: rot[i][0] * d[0] * rot[j][0] + rot[i][1] * d[1] * rot[j][1] + (
       rot[i][2] * d[2] * rot[j][2])
@@ -267,8 +283,8 @@ def chain_terms(mx, chains, joint_value, *, mass: bool = True, gravity: bool = F
   Args:
     mx: MJX model (:func:`supported` must hold).
     chains: the :class:`~ftm_jax.hand.chain.FingerChain` s.
-    joint_value: ``joint_value(j)`` -> joint j's qpos (*batch) (the same batch for every joint, or
-      scalars); called for every joint on the needed bodies.
+    joint_value: ``joint_value(j)`` -> joint j's qpos (a scalar); called for every joint on the
+      needed bodies.
     mass: compute the mass matrices.
     gravity: compute the gravity torques (0 where the model disables gravity).
 
@@ -279,9 +295,7 @@ def chain_terms(mx, chains, joint_value, *, mass: bool = True, gravity: bool = F
   parent = np.asarray(mx.body_parentid)
   xpos, xmat, dofs = _poses(mx, need, joint_value)
   dt = mx.body_pos.dtype
-  shape = jnp.broadcast_shapes(*[jnp.shape(jnp.asarray(joint_value(j))) for j in
-                                 range(int(mx.njnt)) if int(mx.jnt_bodyid[j]) in need])
-  full = lambda x: jnp.broadcast_to(jnp.asarray(x, dt), shape)[None]
+  full = lambda x: jnp.asarray(x, dt)[None]
   parts, sizes = [], []
   for f in chains:
     tip = _add(xpos[f.tip_body], _matvec(xmat[f.tip_body], f.tip_offset))
@@ -297,16 +311,15 @@ def chain_terms(mx, chains, joint_value, *, mass: bool = True, gravity: bool = F
     rows += [] if grav is None else list(grav)
     parts += rows
     sizes.append(len(rows))
-  # one concatenate of every output row: nested stacks of these expressions compile to loops that
-  # XLA:CPU runs tens of times slower
+  # one concatenate of every output entry (see the note above _vec)
   flat = jnp.concatenate([full(x) for x in parts])
   out, at = [], 0
   for f, n in zip(chains, sizes):
     m = len(f.dof_adr)
     rows = flat[at:at + n]
     at += n
-    tip, jac, rest = rows[:3], rows[3:3 + 3 * m].reshape((3, m) + shape), rows[3 + 3 * m:]
-    mm = rest[:m * m].reshape((m, m) + shape) if mass else None
+    tip, jac, rest = rows[:3], rows[3:3 + 3 * m].reshape(3, m), rows[3 + 3 * m:]
+    mm = rest[:m * m].reshape(m, m) if mass else None
     grav = rest[m * m if mass else 0:] if gravity else None
     out.append(ChainTerms(tip, jac, mm, grav))
   return tuple(out)
@@ -330,11 +343,10 @@ def _chain_dynamics(mx, f, xpos, xmat, dofs, parent, mass: bool, gravity: bool):
   dof_list = list(f.dof_adr)
   bodies_of = dict(zip(dof_list, _dof_bodies(mx, dof_list)))
   members = sorted({s for d in dof_list for s in _subtree(parent, bodies_of[d])})
-  inertias = {b: _body_inertia(mx, b, xpos, xmat) for b in members}
-  inertias = jax.lax.optimization_barrier(inertias)
+  iquat = _quat_mats(mx.body_iquat)
+  inertias = {b: _body_inertia(mx, b, xpos, xmat, iquat) for b in members}
   comp = {d: _composite(_subtree(parent, bodies_of[d]), inertias, dofs[d].anchor)
           for d in dof_list}
-  comp = jax.lax.optimization_barrier(comp)
   mm = None
   if mass:
     entry = {}

@@ -88,7 +88,7 @@ class GridArgs(NamedTuple):
 def kinematics_batch(mx, frame: HandFrame, chains: tuple[FingerChain, ...], qs, *, gravity: bool,
                      finite_tangents: bool = False):
   """Kinematics (tips, Jacobians, mass matrices, biases) of a batch of whole-hand candidates, one
-  configuration per finger each (:func:`ftm_jax.hand.kinematics.batch_kinematics`).
+  configuration per finger each, vmapped over the batch.
 
   Args:
     mx: MJX model.
@@ -103,7 +103,8 @@ def kinematics_batch(mx, frame: HandFrame, chains: tuple[FingerChain, ...], qs, 
     tuple of :class:`~ftm_jax.hand.kinematics.FingerKinematics` with a leading batch, per finger.
   """
   def kin(mx, qs):
-    return kinematics.batch_kinematics(mx, frame, chains, qs, mass=True, gravity=gravity)
+    return jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=True,
+                                                gravity=gravity))(*qs)
   return (kinematics.finite_tangents(kin) if finite_tangents else kin)(mx, qs)
 
 
@@ -203,7 +204,7 @@ def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, so
           goals = [t[ti] for t, _ in targets]
 
           def step(_, qs):
-            kins = kinematics.batch_kinematics(mx, frame, chains, qs, mass=False)
+            kins = jax.vmap(lambda *q: chain_kinematics(mx, frame, chains, q, mass=False))(*qs)
             out = []
             for k, g, q, s, ch in zip(kins, goals, qs, specs, chains):  # DLS in the coordinates
               lo, hi = coordinate_limits(ch, s)

@@ -1,15 +1,15 @@
 """ftm_jax.hand.rigid: fingertips, point Jacobians, mass-matrix blocks and gravity torques of the
-finger chains, batch-last, against MuJoCo's C API.
+finger chains, against MuJoCo's C API.
 
 Oracle: the C API in float64 after ``mj_forward`` at ``qvel = 0``: the tip ``xpos + xmat offset``,
 ``mj_jac`` at the tip, ``mj_fullM`` of ``qM`` and ``qfrc_bias`` (at zero velocity the gravity
 torque), restricted to each chain's dofs; at 64 random configurations of the bundled Shadow Hand,
 the Menagerie Shadow Hand and the Tetheria Aero Hand, float64 to 1e-10 and float32 to 1e-5
 (relative to each quantity's largest entry). A small MJCF with a slide joint, two joints on one body,
-an off-axis inertia frame and armature covers what the hands do not. Invariants: a batch equals the
-configurations one by one; the mass block is symmetric positive definite. Gradients in q and in
-``body_pos`` against central differences (float64). ``batch_kinematics`` (the map's path) against the
-per-configuration path (MJX where :func:`supported` fails).
+an off-axis inertia frame and armature covers what the hands do not. Invariant: the mass block is
+symmetric positive definite. Gradients in q and in ``body_pos`` against central differences
+(float64). ``chain_kinematics`` (hand frame, coupled coordinates) against the same built from MJX's
+whole-model pass (the path taken where :func:`supported` fails).
 """
 
 from __future__ import annotations
@@ -118,10 +118,9 @@ def _c_api(m, chains, qpos):
 
 
 def _mine(mx, chains, qpos, dtype):
-  qp = jnp.asarray(qpos.T, dtype)  # (nq, B): the batch trails
-  fn = jax.jit(lambda mx, qp: rigid.chain_terms(
-      mx, chains, lambda j: qp[int(mx.jnt_qposadr[j])], gravity=True))
-  return [tuple(np.moveaxis(np.asarray(x, np.float64), -1, 0) for x in t) for t in fn(mx, qp)]
+  one = lambda q: rigid.chain_terms(mx, chains, lambda j: q[int(mx.jnt_qposadr[j])], gravity=True)
+  out = jax.jit(jax.vmap(one))(jnp.asarray(qpos, dtype))
+  return [tuple(np.asarray(x, np.float64) for x in t) for t in out]
 
 
 def _rel(a, b) -> float:
@@ -180,18 +179,10 @@ def test_unsupported_joint_named():
   assert "ball" in rigid.supported(m, (chain,))
 
 
-def test_batch_equals_one_by_one_and_mass_spd(x64):
+def test_mass_symmetric_positive_definite(x64):
   h = load_hand("shadow")
-  chains, mx = h.chains(), h.mjx_model
-  qpos = _random_qpos(h.mj_model, np.random.default_rng(2), 8)
-  batch = _mine(mx, chains, qpos, jnp.float64)
-  for i, q in enumerate(qpos):
-    one = rigid.chain_terms(mx, chains, lambda j: jnp.asarray(q)[int(mx.jnt_qposadr[j])],
-                            gravity=True)
-    for a, b in zip(one, batch):
-      for x, y in zip(a, b):
-        np.testing.assert_allclose(np.asarray(x), y[i], rtol=1e-13, atol=1e-16)
-  for _, _, mass, _ in batch:
+  qpos = _random_qpos(h.mj_model, np.random.default_rng(2), 32)
+  for _, _, mass, _ in _mine(h.mjx_model, h.chains(), qpos, jnp.float64):
     np.testing.assert_allclose(mass, np.swapaxes(mass, 1, 2), rtol=0, atol=1e-18)
     assert np.all(np.linalg.eigvalsh(mass) > 0)
 
@@ -219,9 +210,9 @@ def test_gradients_against_central_differences(x64):
 
 
 @pytest.mark.parametrize("hand", ["shadow", "menagerie"])
-def test_batch_kinematics_equals_per_configuration_path(hand, x64):
-  """The map's batch path (rigid, batch-last, couplings applied per configuration) against the
-  per-configuration path through MJX (forced by a chain the batch path cannot take)."""
+def test_chain_kinematics_equals_the_mjx_path(hand, x64):
+  """What the maps use (rigid terms, then the hand frame and the couplings' coordinates) against the
+  same steps from MJX's whole-model pass."""
   h = HANDS[hand]()
   names = tuple(h.fingers)
   chains, mx = h.chains(names), h.mjx_model
@@ -236,7 +227,7 @@ def test_batch_kinematics_equals_per_configuration_path(hand, x64):
     else:
       free = np.asarray(f.coupling.free)
       qs.append(jax.vmap(f.expand)(jnp.asarray(lo[free] + u * (hi[free] - lo[free]))))
-  fast = kinematics.batch_kinematics(mx, h.frame, chains, qs, gravity=True)
+  fast = jax.vmap(lambda *q: kinematics.chain_kinematics(mx, h.frame, chains, q, gravity=True))(*qs)
   d = jax.vmap(lambda *q: kinematics._mjx_terms(
       mx, _mjx_data(mx, h.frame, chains, q), chains, True, True))(*qs)
   for f, k, t, q in zip(chains, fast, d, qs):
