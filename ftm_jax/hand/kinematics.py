@@ -88,12 +88,13 @@ def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotati
   """
   dtype = qpos.dtype
   moments = passive = None
-  if _needs_tendons(chains) or rigid.supported(mx, chains) is not None:
+  own = rigid.supported(mx, chains) is None
+  if _needs_tendons(chains) or not own:
     mjx = mjx_import.mjx()
     d = mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=qpos))
     d = mjx.com_pos(mx, d)
     moments, passive = _tendon_terms(mx, d, qpos, chains)
-  if rigid.supported(mx, chains) is None:
+  if own:
     terms = rigid.chain_terms(mx, chains, lambda j: qpos[int(mx.jnt_qposadr[j])], mass=mass,
                               gravity=gravity)
   else:

@@ -294,6 +294,7 @@ def chain_terms(mx, chains, joint_value, *, mass: bool = True, gravity: bool = F
   need = bodies(mx, chains)
   parent = np.asarray(mx.body_parentid)
   xpos, xmat, dofs = _poses(mx, need, joint_value)
+  iquat = _quat_mats(mx.body_iquat) if mass or gravity else None
   dt = mx.body_pos.dtype
   full = lambda x: jnp.asarray(x, dt)[None]
   parts, sizes = [], []
@@ -304,7 +305,7 @@ def chain_terms(mx, chains, joint_value, *, mass: bool = True, gravity: bool = F
            for d, b in zip(f.dof_adr, _dof_bodies(mx, f.dof_adr))]
     mm = grav = None
     if mass or gravity:
-      mm, grav = _chain_dynamics(mx, f, xpos, xmat, dofs, parent, mass, gravity)
+      mm, grav = _chain_dynamics(mx, f, xpos, xmat, iquat, dofs, parent, mass, gravity)
     m = len(f.dof_adr)
     rows = list(tip) + [jac[j][i] for i in range(3) for j in range(m)]
     rows += [] if mm is None else [x for r in mm for x in r]
@@ -338,12 +339,11 @@ def _deeper(mx, parent, a: int, b: int):
   return None
 
 
-def _chain_dynamics(mx, f, xpos, xmat, dofs, parent, mass: bool, gravity: bool):
+def _chain_dynamics(mx, f, xpos, xmat, iquat, dofs, parent, mass: bool, gravity: bool):
   """The chain's mass-matrix block (rows of entries) and gravity torques (entries), or None."""
   dof_list = list(f.dof_adr)
   bodies_of = dict(zip(dof_list, _dof_bodies(mx, dof_list)))
   members = sorted({s for d in dof_list for s in _subtree(parent, bodies_of[d])})
-  iquat = _quat_mats(mx.body_iquat)
   inertias = {b: _body_inertia(mx, b, xpos, xmat, iquat) for b in members}
   comp = {d: _composite(_subtree(parent, bodies_of[d]), inertias, dofs[d].anchor)
           for d in dof_list}
