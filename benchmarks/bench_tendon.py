@@ -125,7 +125,7 @@ def _stages_case(case: dict) -> dict:
         if upto >= 4:
           out.append(jnp.sum(mjx.passive(mx, d).qfrc_passive))
       elif upto >= 2:
-        state = tendons.tendon_state(mx, d, need, dofs)
+        state = tendons.tendon_state(mx, tendons.frames_from_data(mx, d), q, need, dofs)
         out.append(jnp.sum(state.length))
         if upto >= 3:
           out.append(jnp.sum(state.moment))

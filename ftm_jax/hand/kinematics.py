@@ -6,8 +6,9 @@ chains' bodies and dofs; MuJoCo's definitions) where every body involved
 moves by hinge and slide joints, else from MJX's ``kinematics``, ``com_pos``, ``crb``, ``full_m``,
 ``jac`` and (for gravity) ``com_vel`` and ``rne``. When a finger is driven by MJCF tendons or has
 springs, the tendon lengths, their Jacobian ``ten_J`` and the passive torque at zero velocity come
-after ``mjx.kinematics`` and ``com_pos``: :mod:`ftm_jax.hand.tendons` for just the tendons and dofs
-the fingers need (where it applies), else MJX's ``tendon`` and ``passive`` over the whole model. No
+from :mod:`ftm_jax.hand.tendons` for just the tendons and dofs the fingers need (where it applies;
+on the same rigid-body poses, extended to the tendons' bodies, else after ``mjx.kinematics`` and
+``com_pos``), else from MJX's ``tendon`` and ``passive`` over the whole model. No
 collision detection, no constraint solve. Results are in the hand frame.
 
 A finger whose joints are coupled (:class:`~ftm_jax.hand.chain.JointCoupling`, ``q = q(u)``) is
@@ -71,8 +72,9 @@ def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotati
 
   Tips, Jacobians, mass matrices and gravity torques come from :mod:`ftm_jax.hand.rigid` where it
   applies (only the chains' bodies and dofs), else from MJX (``kinematics``, ``com_pos``, ``crb``,
-  ``full_m``, ``jac``, ``rne``); the tendon terms from :func:`_tendon_terms` (after
-  ``mjx.kinematics`` and ``com_pos``).
+  ``full_m``, ``jac``, ``rne``); the tendon terms from :mod:`ftm_jax.hand.tendons` on the same
+  poses where both apply (else on MJX's ``kinematics`` and ``com_pos``), or from ``mjx.tendon`` and
+  ``mjx.passive``.
 
   Args:
     mx: MJX model.
@@ -87,18 +89,31 @@ def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotati
     A tuple of :class:`FingerKinematics`, one per finger.
   """
   dtype = qpos.dtype
-  moments = passive = None
+  tendon_work = _needs_tendons(chains)
+  need, dofs = tendon_selection(chains)
+  own_tendons = tendon_work and tendons.supported(mx, dofs) is None
+  extra = tendons.bodies(mx, need) if own_tendons else ()
   own = rigid.supported(mx, chains) is None
-  if _needs_tendons(chains) or not own:
+  # the tendons' frames from the chains' own poses too, when they reach every body involved
+  posed = own and (not tendon_work or own_tendons) and rigid.supported(mx, chains, extra) is None
+  d = None
+  if not posed:
     mjx = mjx_import.mjx()
-    d = mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=qpos))
-    d = mjx.com_pos(mx, d)
-    moments, passive = _tendon_terms(mx, d, qpos, chains)
+    d = mjx.com_pos(mx, mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=qpos)))
   if own:
-    terms = rigid.chain_terms(mx, chains, lambda j: qpos[int(mx.jnt_qposadr[j])], mass=mass,
-                              gravity=gravity)
+    poses = rigid.body_poses(mx, rigid.bodies(mx, chains, extra if posed else ()),
+                             lambda j: qpos[int(mx.jnt_qposadr[j])])
+    terms = rigid.chain_terms(mx, chains, poses, mass=mass, gravity=gravity)
   else:
     terms = _mjx_terms(mx, d, chains, mass, gravity)
+  moments = passive = None
+  if tendon_work:
+    springs = any(f.passive for f in chains)
+    if own_tendons:
+      frames = _frames(mx, poses) if posed else tendons.frames_from_data(mx, d)
+      moments, passive = _tendon_terms(mx, frames, qpos, need, dofs, springs)
+    else:
+      moments, passive = _mjx_tendon_terms(mx, d, springs)
   out = []
   for f, t in zip(chains, terms):
     m = len(f.dof_adr)
@@ -157,28 +172,54 @@ def tendon_selection(chains) -> tuple[tuple[int, ...], np.ndarray]:
   return tuple(sorted(need)), dofs
 
 
-def _tendon_terms(mx, d, qpos, chains):
-  """``moments(dofs)`` -> ``ten_J[:, dofs]`` (ntendon, len(dofs)) and ``passive(dofs)`` ->
-  ``qfrc_passive[dofs]`` at zero velocity, for the chains' inputs and springs (None, None when they
-  have neither).
+def _frames(mx, poses: rigid.Poses) -> tendons.Frames:
+  """:class:`~ftm_jax.hand.tendons.Frames` from the chains' own poses (rows of other bodies and dofs
+  0). A tree's reference point c is the mean position of its posed bodies (any point gives the same
+  moments; one among the bodies keeps float32 cancellation small, as MJX's subtree centre of mass
+  does), and a dof's motion is ``[a, a x (c - anchor)]`` for a hinge of axis a (the velocity at c of
+  the rotation about its anchor), ``[0, a]`` for a slide."""
+  dt = mx.body_pos.dtype
+  zero = jnp.zeros((3,), dt)
+  xpos = jnp.stack([poses.xpos.get(b, zero) for b in range(mx.nbody)])
+  xmat = jnp.stack([poses.xmat.get(b, jnp.zeros((3, 3), dt)) for b in range(mx.nbody)])
+  root = np.asarray(mx.body_rootid)
+  trees = {}
+  for b in poses.xpos:
+    trees.setdefault(int(root[b]), []).append(b)
+  centre = {t: jax.lax.stop_gradient(sum(poses.xpos[b] for b in bs) / len(bs))
+            for t, bs in trees.items()}
+  ref = jnp.stack([centre.get(int(root[b]), zero) for b in range(mx.nbody)])
+  rows = []
+  for i in range(mx.nv):
+    a = poses.axis.get(i)
+    if a is None:
+      rows.append(jnp.zeros((6,), dt))
+    elif int(mx.jnt_type[int(mx.dof_jntid[i])]) == tendons.HINGE:
+      c = centre[int(root[int(mx.dof_bodyid[i])])]
+      rows.append(jnp.concatenate([a, jnp.cross(a, c - poses.anchor[i])]))
+    else:
+      rows.append(jnp.concatenate([zero, a]))
+  return tendons.Frames(xpos, xmat, ref, jnp.stack(rows))
 
-  Where :func:`ftm_jax.hand.tendons.supported` holds, only the :func:`tendon_selection` on the
-  chains' dofs is computed (the tendon springs: the chains' ``springs``); otherwise ``mjx.tendon``
-  and ``mjx.passive`` over the whole model.
-  """
-  springs = any(f.passive for f in chains)
-  if not springs and all(f.inputs is None for f in chains):
-    return None, None
-  need, dofs = tendon_selection(chains)
-  if tendons.supported(mx, dofs) is None:
-    state = tendons.tendon_state(mx, d, need, dofs)
-    full = jnp.zeros((mx.ntendon, len(dofs)), state.moment.dtype)
-    if need:
-      full = full.at[np.asarray(need, int)].set(state.moment)
-    torque = tendons.spring_torque(mx, qpos, state, need, dofs) if springs else None
-    col = {int(i): c for c, i in enumerate(dofs)}
-    pick = lambda dof: np.asarray([col[int(i)] for i in dof])
-    return (lambda dof: full[:, pick(dof)]), (lambda dof: torque[pick(dof)])
+
+def _tendon_terms(mx, frames, qpos, need, dofs, springs: bool):
+  """``moments(dofs)`` -> ``ten_J[:, dofs]`` (ntendon, len(dofs)) and ``passive(dofs)`` ->
+  ``qfrc_passive[dofs]`` at zero velocity, from :func:`ftm_jax.hand.tendons.tendon_state` of the
+  :func:`tendon_selection` ``need`` on ``dofs`` (the tendon springs: the chains' ``springs``;
+  ``passive`` None without ``springs``)."""
+  state = tendons.tendon_state(mx, frames, qpos, need, dofs)
+  full = jnp.zeros((mx.ntendon, len(dofs)), state.moment.dtype)
+  if need:
+    full = full.at[np.asarray(need, int)].set(state.moment)
+  torque = tendons.spring_torque(mx, qpos, state, need, dofs) if springs else None
+  col = {int(i): c for c, i in enumerate(dofs)}
+  pick = lambda dof: np.asarray([col[int(i)] for i in dof])
+  return (lambda dof: full[:, pick(dof)]), (lambda dof: torque[pick(dof)])
+
+
+def _mjx_tendon_terms(mx, d, springs: bool):
+  """As :func:`_tendon_terms`, from ``mjx.tendon`` and ``mjx.passive`` over the whole model (MJX
+  data ``d`` after ``kinematics`` and ``com_pos``)."""
   mjx = mjx_import.mjx()
   d = mjx.tendon(mx, d)
   passive = mjx.passive(mx, d).qfrc_passive if springs else None

@@ -78,11 +78,14 @@ def _dof_bodies(mx, dofs) -> list[int]:
   return [int(mx.jnt_bodyid[int(mx.dof_jntid[d])]) for d in dofs]
 
 
-def bodies(mx, chains) -> tuple[int, ...]:
+def bodies(mx, chains, extra=()) -> tuple[int, ...]:
   """The bodies whose poses the chains' terms need: the tips' paths and the subtrees of the chains'
-  dof bodies, sorted (a parent before its children)."""
+  dof bodies, with the ``extra`` bodies (e.g. a tendon's sites') and their paths; sorted (a parent
+  before its children)."""
   parent = np.asarray(mx.body_parentid)
   need = set()
+  for b in extra:
+    need.update(_ancestors(parent, int(b)))
   for f in chains:
     need.update(_ancestors(parent, f.tip_body))
     for b in _dof_bodies(mx, f.dof_adr):
@@ -91,18 +94,20 @@ def bodies(mx, chains) -> tuple[int, ...]:
   return tuple(sorted(need))
 
 
-def supported(mx, chains) -> str | None:
-  """Why :func:`chain_terms` does not apply to the chains of an MJX (or MuJoCo) model, or None.
+def supported(mx, chains, extra=()) -> str | None:
+  """Why :func:`body_poses` of :func:`bodies` (and so :func:`chain_terms`) does not apply to the
+  chains of an MJX (or MuJoCo) model, or None.
 
   Args:
     mx: MJX model (or ``mujoco.MjModel``: only its integer structure is read).
     chains: the :class:`~ftm_jax.hand.chain.FingerChain` s.
+    extra: further bodies whose poses are wanted (see :func:`bodies`).
 
   Returns:
     None when it applies; else a sentence.
   """
   jtype = np.asarray(mx.jnt_type)
-  for b in bodies(mx, chains):
+  for b in bodies(mx, chains, extra):
     start, num = int(mx.body_jntadr[b]), int(mx.body_jntnum[b])
     for j in range(start, start + num):
       if int(jtype[j]) not in (_SLIDE, _HINGE):
@@ -185,23 +190,43 @@ def _axis_angle(joints: _Joints, j: int, angle):
   return c * jnp.eye(3, dtype=c.dtype) + s * joints.skew[j] + (1 - c) * joints.outer[j]
 
 
-class _Dof(NamedTuple):
-  """A dof's world axis and anchor (3-tuples) and whether it is a hinge."""
-  axis: tuple
-  anchor: tuple
-  hinge: bool
+class Poses(NamedTuple):
+  """World poses of some bodies and the axes of their dofs at one configuration (MuJoCo's
+  ``mj_kinematics``: ``xpos``, ``xmat``, ``xaxis``, ``xanchor``).
+
+  Attributes:
+    xpos: body id -> (3,) position (m); the world body 0 included.
+    xmat: body id -> (3, 3) orientation.
+    axis: dof id -> (3,) joint axis in world.
+    anchor: dof id -> (3,) joint anchor in world (m).
+  """
+  xpos: dict
+  xmat: dict
+  axis: dict
+  anchor: dict
 
 
-def _poses(mx, need, joint_value):
-  """Body poses (as 3-tuples and rows) and dof axes (mj_kinematics) of the bodies ``need``;
-  ``joint_value(j)`` gives joint j's qpos (a scalar)."""
+def body_poses(mx, need, joint_value) -> Poses:
+  """:class:`Poses` of the bodies ``need`` (each with its path to the world: see :func:`bodies`).
+
+  ``x_b = x_p + R_p pos_b``, ``R_b = R_p R(quat_b)``; then each joint of b in order: a hinge rotates
+  about its anchor by ``q - qpos0``, a slide moves ``x_b`` along its axis.
+
+  Args:
+    mx: MJX model (:func:`supported` must hold for the bodies).
+    need: body ids, a parent before its children.
+    joint_value: ``joint_value(j)`` -> joint j's qpos (a scalar).
+
+  Returns:
+    :class:`Poses`.
+  """
   parent = np.asarray(mx.body_parentid)
   dt = mx.body_pos.dtype
   bq = _quat_mats(mx.body_quat)
   joints = _joint_arrays(mx)
   xpos = {0: jnp.zeros((3,), dt)}
   xmat = {0: jnp.eye(3, dtype=dt)}
-  dofs = {}
+  axes, anchors = {}, {}
   for b in need:
     p = int(parent[b])
     start, num = int(mx.body_jntadr[b]), int(mx.body_jntnum[b])
@@ -211,15 +236,29 @@ def _poses(mx, need, joint_value):
     for j in range(start, start + num):
       axis, anchor = mat @ mx.jnt_axis[j], pos + mat @ mx.jnt_pos[j]
       dq = values[j] - mx.qpos0[int(mx.jnt_qposadr[j])]
-      hinge = int(mx.jnt_type[j]) == _HINGE
-      if hinge:
+      if int(mx.jnt_type[j]) == _HINGE:
         mat = mat @ _axis_angle(joints, j, dq)
         pos = anchor - mat @ mx.jnt_pos[j]
       else:
         pos = pos + dq * axis
-      dofs[int(mx.jnt_dofadr[j])] = _Dof(_vec(axis), _vec(anchor), hinge)
+      axes[int(mx.jnt_dofadr[j])], anchors[int(mx.jnt_dofadr[j])] = axis, anchor
     xpos[b], xmat[b] = pos, mat
-  return ({b: _vec(v) for b, v in xpos.items()}, {b: _rows(v) for b, v in xmat.items()}, dofs)
+  return Poses(xpos, xmat, axes, anchors)
+
+
+class _Dof(NamedTuple):
+  """A dof's world axis and anchor (3-tuples) and whether it is a hinge."""
+  axis: tuple
+  anchor: tuple
+  hinge: bool
+
+
+def _split(mx, poses: Poses):
+  """:class:`Poses` as 3-tuples and rows of scalars (see the note above :func:`_vec`)."""
+  hinge = lambda d: int(mx.jnt_type[int(mx.dof_jntid[d])]) == _HINGE
+  dofs = {d: _Dof(_vec(a), _vec(poses.anchor[d]), hinge(d)) for d, a in poses.axis.items()}
+  return ({b: _vec(v) for b, v in poses.xpos.items()},
+          {b: _rows(v) for b, v in poses.xmat.items()}, dofs)
 
 
 def _motion(dof: _Dof, point):
@@ -277,23 +316,21 @@ def _inertia_term(total, h, k, wi, vi, wj, vj):
   return out
 
 
-def chain_terms(mx, chains, joint_value, *, mass: bool = True, gravity: bool = False):
+def chain_terms(mx, chains, poses: Poses, *, mass: bool = True, gravity: bool = False):
   """Each chain's tip, Jacobian, mass-matrix block and gravity torque (MuJoCo's definitions).
 
   Args:
     mx: MJX model (:func:`supported` must hold).
     chains: the :class:`~ftm_jax.hand.chain.FingerChain` s.
-    joint_value: ``joint_value(j)`` -> joint j's qpos (a scalar); called for every joint on the
-      needed bodies.
+    poses: :func:`body_poses` of (at least) :func:`bodies` of the chains.
     mass: compute the mass matrices.
     gravity: compute the gravity torques (0 where the model disables gravity).
 
   Returns:
     One :class:`ChainTerms` per chain, in world coordinates.
   """
-  need = bodies(mx, chains)
   parent = np.asarray(mx.body_parentid)
-  xpos, xmat, dofs = _poses(mx, need, joint_value)
+  xpos, xmat, dofs = _split(mx, poses)
   iquat = _quat_mats(mx.body_iquat) if mass or gravity else None
   dt = mx.body_pos.dtype
   full = lambda x: jnp.asarray(x, dt)[None]

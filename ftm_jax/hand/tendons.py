@@ -4,7 +4,8 @@
 path segment's moment from two (nv, 3) point Jacobians whose body masks it rebuilds by a tree scan
 per point; ``mjx.kinematics`` places every geom and site of the hand. A finger's metrics need only
 the rows of its inputs and springs (:attr:`~ftm_jax.hand.chain.FingerChain.springs`), on its own
-dofs. :func:`tendon_state` computes exactly those from MJX's body poses:
+dofs. :func:`tendon_state` computes exactly those from body poses (:class:`Frames`: MJX's, or the
+chains' own from :mod:`ftm_jax.hand.rigid`):
 
 * each sphere or cylinder wrap in its geom's frame (:func:`ftm_jax.hand.wrapping.wrap_local`),
   where a site on the geom's own body has constant coordinates; lengths (frame-independent) there;
@@ -13,8 +14,9 @@ dofs. :func:`tendon_state` computes exactly those from MJX's body poses:
   ``ten_J[t, i] = sum_(segments s of t) (e_i(p1_s) - e_i(p0_s)) . u_s / divisor_s``,
   ``e_i(p) . u = cdof_i . [(p - c) x u, u]`` for dof i an ancestor of the point's body (else 0),
 
-  with ``u_s`` the unit vector along the segment, ``c`` the subtree centre of mass of the point's
-  tree and ``divisor_s`` the pulley divisor: MuJoCo's ``mj_tendon``, term by term (a segment with
+  with ``u_s`` the unit vector along the segment, ``c`` a reference point of the point's tree (MJX:
+  its subtree centre of mass; any point gives the same value, ``cdof_i`` being the velocity of
+  the motion at ``c``) and ``divisor_s`` the pulley divisor: MuJoCo's ``mj_tendon``, term by term (a segment with
   both ends on one body has no moment), summed by static 0/1 matrices.
 
 Fixed tendons: ``L = sum_j coef_j q_j``, ``ten_J`` the coefficients. Springs at zero velocity
@@ -42,7 +44,8 @@ import numpy as np
 from ftm_jax.hand import wrapping
 
 _JOINT, _PULLEY, _SITE, _SPHERE, _CYLINDER = 1, 2, 3, 4, 5
-_HINGE_SLIDE = (2, 3)  # mjJNT_SLIDE, mjJNT_HINGE
+HINGE = 3  # mjJNT_HINGE
+_HINGE_SLIDE = (2, HINGE)  # mjJNT_SLIDE, mjJNT_HINGE
 _SPRING_BIT = 32  # mjDSBL_SPRING
 _MINVAL = 1e-15  # mjMINVAL
 
@@ -56,6 +59,30 @@ class TendonState(NamedTuple):
   """
   length: jnp.ndarray
   moment: jnp.ndarray
+
+
+class Frames(NamedTuple):
+  """The body poses and dof motions a :func:`tendon_state` is computed from (MJX data after
+  ``mjx.kinematics`` and ``com_pos``: :func:`frames_from_data`; or the hand's own rigid-body poses).
+  Rows of bodies and dofs the tendons do not involve are not read.
+
+  Attributes:
+    xpos: (nbody, 3) body positions in world (m).
+    xmat: (nbody, 3, 3) body orientations.
+    ref: (nbody, 3) each body's reference point, one per kinematic tree (MJX: the tree's
+      ``subtree_com``).
+    cdof: (nv, 6) each dof's motion ``[w, v]`` per unit speed: angular velocity w and the velocity v
+      of its tree's reference point (MJX's ``cdof``).
+  """
+  xpos: jnp.ndarray
+  xmat: jnp.ndarray
+  ref: jnp.ndarray
+  cdof: jnp.ndarray
+
+
+def frames_from_data(mx, d) -> Frames:
+  """:class:`Frames` of MJX data after ``mjx.kinematics`` and ``mjx.com_pos``."""
+  return Frames(d.xpos, d.xmat, d.subtree_com[np.asarray(mx.body_rootid)], d.cdof)
 
 
 def supported(mx, dofs) -> str | None:
@@ -160,6 +187,16 @@ def _paths(mx, tendons) -> _Paths:
                 np.asarray(wrap_row, int), np.asarray(wrap_div), np.asarray(sphere, bool), fixed)
 
 
+def bodies(mx, tendons) -> tuple[int, ...]:
+  """The bodies whose poses :func:`tendon_state` of ``tendons`` reads: those of their sites and
+  wrapping geoms, sorted."""
+  paths = _paths(mx, tuple(int(t) for t in tendons))
+  site_body, geom_body = np.asarray(mx.site_bodyid), np.asarray(mx.geom_bodyid)
+  w = paths.wraps
+  sites = np.concatenate([paths.pairs.ravel(), w[:, 0], w[:, 2], w[:, 3][w[:, 3] >= 0]])
+  return tuple(sorted({int(b) for b in site_body[sites]} | {int(b) for b in geom_body[w[:, 1]]}))
+
+
 def _rotate(mat, v):
   """(K, 3): ``mat[k] @ v[k]`` for (K, 3, 3) and (K, 3)."""
   return jnp.einsum("kij,kj->ki", mat, v)
@@ -186,9 +223,9 @@ def _rows(n: int, parts):
   return jnp.stack([where[i][0][where[i][1]] for i in range(n)])
 
 
-def tendon_state(mx, d, tendons, dofs) -> TendonState:
-  """Lengths and moment arms ``ten_J[tendons][:, dofs]`` of MJX data after ``mjx.kinematics`` and
-  ``mjx.com_pos`` (see the module docstring; :func:`supported` must hold).
+def tendon_state(mx, frames: Frames, qpos, tendons, dofs) -> TendonState:
+  """Lengths and moment arms ``ten_J[tendons][:, dofs]`` at one configuration (see the module
+  docstring; :func:`supported` must hold).
 
   Each wrap is solved in its geom's frame, where a site on the geom's own body has constant
   coordinates; lengths are frame-independent, and only segments between two bodies (which alone
@@ -196,7 +233,9 @@ def tendon_state(mx, d, tendons, dofs) -> TendonState:
 
   Args:
     mx: MJX model.
-    d: MJX data with body poses, ``subtree_com`` and ``cdof``.
+    frames: :class:`Frames` of the configuration (at least of the :func:`bodies` of ``tendons``
+      and of ``dofs``).
+    qpos: (nq,) the configuration (fixed tendons read it).
     tendons: the tendon ids (static), in the order of the result's rows.
     dofs: the dof ids (static), in the order of its columns.
 
@@ -205,14 +244,14 @@ def tendon_state(mx, d, tendons, dofs) -> TendonState:
   """
   tendons = tuple(int(t) for t in tendons)
   dofs = np.asarray(dofs, int)
-  dtype = d.xpos.dtype
+  dtype = frames.xpos.dtype
   paths = _paths(mx, tendons)
   site_body, geom_body = np.asarray(mx.site_bodyid), np.asarray(mx.geom_bodyid)
   n_rows = len(tendons)
 
   def world(ids):  # sites in the world frame
     b = site_body[ids]
-    return d.xpos[b] + _rotate(d.xmat[b], mx.site_pos[ids])
+    return frames.xpos[b] + _rotate(frames.xmat[b], mx.site_pos[ids])
 
   lengths = []  # (rows, values) to add
   ends = []     # moment segments: (p0, body0, p1, body1, rows, divisors, active)
@@ -238,8 +277,8 @@ def tendon_state(mx, d, tendons, dofs) -> TendonState:
         parts.append((np.flatnonzero(same), mx.site_pos[ids[j]] - mx.geom_pos[g[j]]))
       if not same.all():  # Q_g^T (R_gb^T (x_site - x_gb) - geom_pos)
         j = k[~same]
-        rel = world(ids[j]) - d.xpos[gb[j]]
-        parts.append((np.flatnonzero(~same), jnp.einsum("kji,kj->ki", d.xmat[gb[j]], rel)
+        rel = world(ids[j]) - frames.xpos[gb[j]]
+        parts.append((np.flatnonzero(~same), jnp.einsum("kji,kj->ki", frames.xmat[gb[j]], rel)
                       - mx.geom_pos[g[j]]))
       return jnp.einsum("kji,kj->ki", qg[k], _rows(len(k), parts))
     has_side = w[:, 3] >= 0
@@ -267,7 +306,7 @@ def tendon_state(mx, d, tendons, dofs) -> TendonState:
     lengths.append((paths.wrap_row, seg / paths.wrap_div))
     # segments between bodies, in the world: s0 -> s1 unwrapped, s0 -> t0 and t1 -> s1 wrapped
     b0, b1 = site_body[w[:, 0]], site_body[w[:, 2]]
-    on_geom = lambda t, k: d.xpos[gb[k]] + _rotate(d.xmat[gb[k]], mx.geom_pos[g[k]]
+    on_geom = lambda t, k: frames.xpos[gb[k]] + _rotate(frames.xmat[gb[k]], mx.geom_pos[g[k]]
                                                   + jnp.einsum("kij,kj->ki", qg[k], t[k]))
     for mv, p, bp, q, bq, active in (
         (b0 != b1, lambda k: world(w[k, 0]), b0, lambda k: world(w[k, 2]), b1, ~wrapped),
@@ -291,23 +330,23 @@ def tendon_state(mx, d, tendons, dofs) -> TendonState:
     small = seg_len < _MINVAL
     unit = jnp.where(small[:, None], jnp.asarray([1.0, 0.0, 0.0], dtype),
                      dif / jnp.where(small, 1.0, seg_len)[:, None])
-    moment = _moments(mx, d, dofs, n_rows, row, div, on, unit, ((b, bb, 1.0), (a, ba, -1.0)))
+    moment = _moments(mx, frames, dofs, n_rows, row, div, on, unit, ((b, bb, 1.0), (a, ba, -1.0)))
   for row_, qadr, dadr, coef in paths.fixed:
-    length = length.at[row_].add(coef * d.qpos[qadr])
+    length = length.at[row_].add(coef * qpos[qadr])
     col = np.flatnonzero(dofs == dadr)
     if col.size:
       moment = moment.at[row_, int(col[0])].set(coef)
   return TendonState(length, moment)
 
 
-def _moments(mx, d, dofs, n_rows, row, div, on, unit, ends):
+def _moments(mx, frames, dofs, n_rows, row, div, on, unit, ends):
   """``ten_J[:, dofs]`` of straight segments between two bodies: each end contributes
   ``+-[(p - c) x u, u] / div`` (its 6-vector) where ``on``; the moment of dof i on tendon r is
   ``cdof_i`` against the sum of row r's 6-vectors on the bodies dof i moves (its body's subtree).
 
   Static 0/1 matrices do the sums: ends -> (body, row) cells -> (row, dof) pairs that have any."""
   dtype = unit.dtype
-  com = d.subtree_com[np.asarray(mx.body_rootid)]
+  com = frames.ref
   scale = jnp.where(on, 1.0, 0.0).astype(dtype) / jnp.asarray(div, dtype)
   e = jnp.concatenate([jnp.concatenate([jnp.cross(p - com[body], unit), unit], axis=-1)
                        * (sign * scale)[:, None] for p, body, sign in ends])  # (K, 6)
@@ -327,7 +366,7 @@ def _moments(mx, d, dofs, n_rows, row, div, on, unit, ends):
     for j, (_, rc) in enumerate(cells):
       to_pair[p, j] = float(rc == r and moves[j, i])
   v = jnp.asarray(to_pair @ to_cell, dtype) @ e  # (P, 6): each pair's summed 6-vector
-  vals = jnp.sum(v * d.cdof[dofs[[i for _, i in pairs]]], axis=-1)
+  vals = jnp.sum(v * frames.cdof[dofs[[i for _, i in pairs]]], axis=-1)
   place = np.zeros((n_rows * len(dofs), len(pairs)))
   place[[r * len(dofs) + i for r, i in pairs], np.arange(len(pairs))] = 1.0
   return (jnp.asarray(place, dtype) @ vals).reshape(n_rows, len(dofs))

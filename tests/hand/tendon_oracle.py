@@ -203,7 +203,8 @@ def evaluate(m, fingers: dict[str, FingerModel], qs: dict[str, np.ndarray], rot,
   Full joint coordinates (m of the finger): ``jac_full`` (3, m), ``mass_full``, ``bias_full``
   (qfrc_bias), ``passive_full``, ``c_full`` (m, n) from actuator_moment; in u (via the oracle's S):
   ``tip``, ``jac`` = J S, ``mass`` = S^T M S, ``gravity`` = S^T qfrc_bias, ``passive`` =
-  S^T qfrc_passive, ``coupling`` = S^T C, and ``s`` itself; with ``with_eq`` also ``eq_jac``
+  S^T qfrc_passive, ``coupling`` = S^T C, ``s`` itself and ``margin`` (N,): :func:`wrap_margin` of
+  each configuration (the same for every finger); with ``with_eq`` also ``eq_jac``
   (m - k, m): MuJoCo's efc_J rows of the finger's equalities, and ``kkt`` (m, m): the upper-left
   block of ``[[M, A^T], [A, 0]]^{-1}`` (qdd = kkt tau for the constrained finger at qvel = 0).
   """
@@ -225,12 +226,14 @@ def evaluate(m, fingers: dict[str, FingerModel], qs: dict[str, np.ndarray], rot,
     out[f] = o
   full = np.zeros((m.nv, m.nv))
   jacp = np.zeros((3, m.nv))
+  margin = np.zeros(n)
   for i in range(n):
     d.qpos[:] = m.qpos0
     for f, fm in fingers.items():
       d.qpos[fm.qadr] = qs[f][i]
     d.qvel[:] = 0
     mujoco.mj_forward(m, d)
+    margin[i] = wrap_margin(m, d)
     mujoco.mj_fullM(m, d, full)
     moments = dense_moments(m, d)
     ten_j = dense_ten_j(m, d)
@@ -263,6 +266,31 @@ def evaluate(m, fingers: dict[str, FingerModel], qs: dict[str, np.ndarray], rot,
         o["eq_jac"][i] = a
         kkt = np.block([[mm, a.T], [a, np.zeros((len(rows), len(rows)))]])
         o["kkt"][i] = np.linalg.inv(kkt)[:fm.m, :fm.m]
+  for o in out.values():
+    o["margin"] = margin
+  return out
+
+
+def wrap_margin(m, d) -> float:
+  """How far (m) the cylinder wraps are from a wrap/no-wrap transition, from the C API's positions:
+  the smallest | distance from the cylinder's axis - r | of a site that moves relative to the
+  cylinder (inside: no wrap) and of the straight site-site segment's closest point, where that is
+  inside the segment (clear of the cylinder: no wrap). Wraps whose sites are all on the cylinder's
+  body are the same at every configuration and are not counted."""
+  out = np.inf
+  for w in np.flatnonzero(m.wrap_type == int(mujoco.mjtWrap.mjWRAP_CYLINDER)):
+    s0, g, s1 = m.wrap_objid[w - 1], m.wrap_objid[w], m.wrap_objid[w + 1]
+    moving = [m.site_bodyid[s] != m.geom_bodyid[g] for s in (s0, s1)]
+    if not any(moving):
+      continue
+    rot, c, r = d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g], m.geom_size[g, 0]
+    a, b = (rot.T @ (d.site_xpos[s0] - c))[:2], (rot.T @ (d.site_xpos[s1] - c))[:2]
+    for p, mv in zip((a, b), moving):
+      if mv:
+        out = min(out, abs(np.linalg.norm(p) - r))
+    h = -np.dot(b - a, a) / max(np.dot(b - a, b - a), 1e-30)
+    if 0.0 < h < 1.0:
+      out = min(out, abs(np.linalg.norm(a + h * (b - a)) - r))
   return out
 
 

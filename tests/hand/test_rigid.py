@@ -117,8 +117,12 @@ def _c_api(m, chains, qpos):
   return [tuple(np.stack([o[c][k] for o in out]) for k in range(4)) for c in range(len(chains))]
 
 
+def _poses(mx, chains, q):
+  return rigid.body_poses(mx, rigid.bodies(mx, chains), lambda j: q[int(mx.jnt_qposadr[j])])
+
+
 def _mine(mx, chains, qpos, dtype):
-  one = lambda q: rigid.chain_terms(mx, chains, lambda j: q[int(mx.jnt_qposadr[j])], gravity=True)
+  one = lambda q: rigid.chain_terms(mx, chains, _poses(mx, chains, q), gravity=True)
   out = jax.jit(jax.vmap(one))(jnp.asarray(qpos, dtype))
   return [tuple(np.asarray(x, np.float64) for x in t) for t in out]
 
@@ -192,8 +196,8 @@ def test_gradients_against_central_differences(x64):
   q0 = jnp.asarray(_random_qpos(m, np.random.default_rng(3), 1)[0])
 
   def scalar(q, body_pos):
-    t = rigid.chain_terms(mx.replace(body_pos=body_pos), chains,
-                          lambda j: q[int(mx.jnt_qposadr[j])], gravity=True)[0]
+    mb = mx.replace(body_pos=body_pos)
+    t = rigid.chain_terms(mb, chains, _poses(mb, chains, q), gravity=True)[0]
     w = jnp.arange(1.0, 1.0 + t.mass.size).reshape(t.mass.shape)
     return jnp.sum(t.tip ** 2) + jnp.sum(jnp.sin(t.jac)) + jnp.sum(w * t.mass) + jnp.sum(t.gravity)
   gq, gb = jax.grad(scalar, argnums=(0, 1))(q0, mx.body_pos)

@@ -31,20 +31,22 @@ is evaluated at exactly the (float32-rounded) q ftm_jax saw.
 
 Relative error: ``max|a - b| / max|b|`` over one finger's whole (1000, ...) array of a field; for
 ``coupling`` per input column of C (a joint actuator's column of ones would otherwise hide the
-tendon columns, of ~0.01 m). Tolerance 1e-10 (float64), 1e-5 (float32).
+tendon columns, of ~0.01 m). Tolerance 1e-10 (float64), 1e-5 (float32); float32 coupling and
+passive are compared away from wrap transitions (:data:`TANGENCY`) and bounded apart near them.
 
-Measured (seed 17, 2-core CPU host, jax/mujoco of .venv; tendons, ten_J and springs by
-ftm_jax.hand.tendons):
-  float64 (max over fingers): tip 1.5e-15, jac 2.0e-15, mass 7.2e-15, gravity 3.4e-15,
-          coupling 6.1e-15 (Aero), 0 (Shadow: constant moment arms), passive 2.4e-14 (Aero; the
+Measured (seed 17, 2-core CPU host, jax/mujoco of .venv; rigid-body terms by ftm_jax.hand.rigid,
+tendons, ten_J and springs by ftm_jax.hand.tendons on the same poses):
+  float64 (max over fingers): tip 1.0e-15, jac 1.6e-15, mass 2.8e-16, gravity 1.5e-15,
+          coupling 5.9e-15 (Aero), 0 (Shadow: constant moment arms), passive 2.7e-14 (Aero; the
           Shadow has no spring: 0 on both sides).
-  float32: tip 7.9e-7, jac 7.5e-7, mass 3.2e-6, gravity 1.5e-6, coupling 2.3e-6 (Aero);
-          passive (Aero) 9.2e-6 (index; thumb 3.3e-6), where MJX's own float32 ``mjx.passive``
-          at the same q is 8.6e-6 .. 7.7e-5 (thumb) off (test_float32_passive_error_is_mjx_own).
-Runtime: ~95 s on a 2-core host, nearly all of it compiling the MJX kinematics program four times
-(2 hands x 2 float types, ~20-40 s each; float32 in the subprocess runs beside float64 here); the
-1,000 configurations themselves take < 1 s in MJX and ~2 s in the C API oracle (both hands,
-both float types), so N is not what costs time.
+  float32: tip 7.9e-7, jac 6.6e-7, mass 6.0e-7, gravity 6.2e-7, coupling 2.4e-6 (Aero, 2.2e-4
+          within 5 um of a wrap transition); passive (Aero) 8.0e-6 (index; thumb 3.4e-6), where
+          MJX's own float32 ``mjx.passive`` at the same q is 5.6e-6 .. 1.2e-5 off
+          (test_float32_passive_error_is_mjx_own).
+Runtime: ~80 s on a 2-core host, most of it compiling (2 hands x 2 float types; float32 in the
+subprocess runs beside float64 here, with MJX's own passive program); the 1,000 configurations
+themselves take < 1 s in ftm_jax and ~2 s in the C API oracle (both hands, both float types), so
+N is not what costs time.
 """
 
 from __future__ import annotations
@@ -188,11 +190,39 @@ def results(tmp_path_factory):
   return out
 
 
-def _err(r, f, field) -> float:
+#: float32 coupling and passive torques are held to 1e-5 away from wrap/no-wrap transitions: more
+#: than this distance (m) from one (:func:`tendon_oracle.wrap_margin`; 5.5 % of these 1,000
+#: configurations are closer). Nearer, float32 rounding of the geom-frame coordinates (~2e-8 m)
+#: decides whether a cylinder wraps (e.g. whether the tangent segments of a um-long arc cross), the
+#: two outcomes' moment arms differing by up to ~2e-4 relative (2.2e-4 measured, at 2.7 um);
+#: :func:`test_float32_near_tangency_bounded` bounds those configurations apart.
+TANGENCY = 5e-6
+NEAR_TANGENCY_RTOL = 5e-4
+
+
+def _kept(r, f, field, near: bool = False) -> np.ndarray:
+  """Which configurations a field is compared at: in float32, coupling and passive only those away
+  from tangency (``near``: only those near it); otherwise all."""
+  margin = r["ref"][f]["margin"]
+  if r["ftm"][f][field].dtype == np.float32 and field in ("coupling", "passive"):
+    keep = margin > TANGENCY
+    assert keep.sum() >= 0.9 * len(keep), (f, int((~keep).sum()))
+    return ~keep if near else keep
+  return np.zeros(len(margin), bool) if near else np.ones(len(margin), bool)
+
+
+def _err(r, f, field, near: bool = False) -> float:
+  """max|a - b| over the compared configurations / max|b| over all (per input column for C)."""
+  keep = _kept(r, f, field, near)
   a, b = r["ftm"][f][field], r["ref"][f][field]
+  if not keep.any():
+    return 0.0
+  rel = lambda x, y: T.rel_err(x, y) * np.abs(y[keep]).max() / np.abs(y).max()
   if field == "coupling":  # per input column
-    return max(T.rel_err(a[..., j], b[..., j]) for j in range(b.shape[-1]))
-  return T.rel_err(a, b)
+    return max(rel(a[keep][..., j], b[..., j]) if False else
+               float(np.abs(a[keep][..., j] - b[keep][..., j]).max() / np.abs(b[..., j]).max())
+               for j in range(b.shape[-1]))
+  return float(np.abs(a[keep] - b[keep]).max() / np.abs(b).max())
 
 
 @pytest.mark.parametrize("hand", list(HANDS))
@@ -269,9 +299,20 @@ def test_matches_mujoco_c_api(results, hand, dtype, field):
   assert not worst or max(worst.values()) <= RTOL[dtype], worst
 
 
+@pytest.mark.parametrize("field", ["coupling", "passive"])
+def test_float32_near_tangency_bounded(results, field):
+  """The float32 Aero configurations within :data:`TANGENCY` of a wrap transition (left out of
+  :func:`test_matches_mujoco_c_api`): relative error <= 5e-4, finger by finger."""
+  r = results["aero", "float32"]
+  worst = {f: _err(r, f, field, near=True) for f in r["fingers"]}
+  print(f"[aero/float32/{field}/near tangency] max relative error {max(worst.values()):.2e}")
+  assert max(worst.values()) <= NEAR_TANGENCY_RTOL, worst
+
+
 def test_float32_passive_error_is_mjx_own(results):
   """The Aero float32 passive error against MJX's own: a direct float32 ``mjx.passive`` at the
-  same q (computed in the float32 subprocess, mapped by the oracle's S) differs from the C API by
+  same q (computed in the float32 subprocess, mapped by the oracle's S), over the same
+  configurations (not near tangency, :data:`TANGENCY`), differs from the C API by
   more than 1e-5 relative (the spring forces k (L - L0), k up to 4000 N/m, amplify the rounding of
   the tendon lengths), and ftm_jax's float32 passive (:mod:`ftm_jax.hand.tendons`, not MJX's) is
   within 1.5x that error of the C API, finger by finger."""
@@ -280,7 +321,8 @@ def test_float32_passive_error_is_mjx_own(results):
   mjx_err = {}
   for f, fm in r["fingers"].items():
     direct = np.einsum("nmk,nm->nk", r["ref"][f]["s"], raw[:, fm.dof])
-    mjx_err[f] = T.rel_err(direct, r["ref"][f]["passive"])
+    keep = _kept(r, f, "passive")  # the configurations ftm_jax's error is taken over
+    mjx_err[f] = T.rel_err(direct[keep], r["ref"][f]["passive"][keep])
     print(f"[aero/float32/passive/{f}] ftm_jax {_err(r, f, 'passive'):.2e}, "
           f"MJX's own {mjx_err[f]:.2e}")
     assert _err(r, f, "passive") <= 1.5 * mjx_err[f] + 1e-6, (f, _err(r, f, "passive"), mjx_err[f])

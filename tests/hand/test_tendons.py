@@ -42,29 +42,6 @@ def _load_aero():
     return load_hand(str(T_oracle.AERO_SPEC))
 
 
-def _wrap_margin(m, d) -> float:
-  """How far (m) the cylinder wraps are from a wrap/no-wrap transition, from the C API's positions:
-  the smallest | distance from the cylinder's axis - r | of a site that moves relative to the
-  cylinder (inside: no wrap) and of the straight site-site segment's closest point, where that is
-  inside the segment (clear of the cylinder: no wrap). Wraps whose sites are all on the cylinder's
-  body are the same at every configuration and are not counted."""
-  out = np.inf
-  for w in np.flatnonzero(m.wrap_type == int(mujoco.mjtWrap.mjWRAP_CYLINDER)):
-    s0, g, s1 = m.wrap_objid[w - 1], m.wrap_objid[w], m.wrap_objid[w + 1]
-    moving = [m.site_bodyid[s] != m.geom_bodyid[g] for s in (s0, s1)]
-    if not any(moving):
-      continue
-    rot, c, r = d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g], m.geom_size[g, 0]
-    a, b = (rot.T @ (d.site_xpos[s0] - c))[:2], (rot.T @ (d.site_xpos[s1] - c))[:2]
-    for p, mv in zip((a, b), moving):
-      if mv:
-        out = min(out, abs(np.linalg.norm(p) - r))
-    h = -np.dot(b - a, a) / max(np.dot(b - a, b - a), 1e-30)
-    if 0.0 < h < 1.0:
-      out = min(out, abs(np.linalg.norm(a + h * (b - a)) - r))
-  return out
-
-
 def _c_api(m, qs):
   d = mujoco.MjData(m)
   out = {"length": [], "moment": [], "passive": [], "margin": []}
@@ -77,7 +54,7 @@ def _c_api(m, qs):
     out["length"].append(d.ten_length.copy())
     out["moment"].append(j)
     out["passive"].append(d.qfrc_passive.copy())
-    out["margin"].append(_wrap_margin(m, d))
+    out["margin"].append(T_oracle.wrap_margin(m, d))
   return {k: np.asarray(v) for k, v in out.items()}
 
 
@@ -86,7 +63,7 @@ def _ours(mx, qs, tens, dofs, dtype):
 
   def one(q):
     d = mjx.com_pos(mx, mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=q)))
-    st = tendons.tendon_state(mx, d, tens, dofs)
+    st = tendons.tendon_state(mx, tendons.frames_from_data(mx, d), q, tens, dofs)
     return st.length, st.moment, tendons.spring_torque(mx, q, st, tens, dofs)
   res = jax.jit(jax.vmap(one))(jnp.asarray(qs, dtype))
   return {k: np.asarray(v, np.float64) for k, v in zip(("length", "moment", "passive"), res)}
