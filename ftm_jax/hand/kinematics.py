@@ -173,33 +173,26 @@ def tendon_selection(chains) -> tuple[tuple[int, ...], np.ndarray]:
 
 
 def _frames(mx, poses: rigid.Poses) -> tendons.Frames:
-  """:class:`~ftm_jax.hand.tendons.Frames` from the chains' own poses (rows of other bodies and dofs
-  0). A tree's reference point c is the mean position of its posed bodies (any point gives the same
-  moments; one among the bodies keeps float32 cancellation small, as MJX's subtree centre of mass
-  does), and a dof's motion is ``[a, a x (c - anchor)]`` for a hinge of axis a (the velocity at c of
-  the rotation about its anchor), ``[0, a]`` for a slide."""
-  dt = mx.body_pos.dtype
-  zero = jnp.zeros((3,), dt)
-  xpos = jnp.stack([poses.xpos.get(b, zero) for b in range(mx.nbody)])
-  xmat = jnp.stack([poses.xmat.get(b, jnp.zeros((3, 3), dt)) for b in range(mx.nbody)])
+  """:class:`~ftm_jax.hand.tendons.Frames` from the chains' own poses. A tree's reference point c is
+  the mean position of its posed bodies (any point gives the same moments; one among the bodies
+  keeps float32 cancellation small, as MJX's subtree centre of mass does), and a dof's motion is
+  ``[a, a x (c - anchor)]`` for a hinge of axis a (the velocity at c of the rotation about its
+  anchor), ``[0, a]`` for a slide."""
   root = np.asarray(mx.body_rootid)
   trees = {}
   for b in poses.xpos:
     trees.setdefault(int(root[b]), []).append(b)
   centre = {t: jax.lax.stop_gradient(sum(poses.xpos[b] for b in bs) / len(bs))
             for t, bs in trees.items()}
-  ref = jnp.stack([centre.get(int(root[b]), zero) for b in range(mx.nbody)])
-  rows = []
-  for i in range(mx.nv):
-    a = poses.axis.get(i)
-    if a is None:
-      rows.append(jnp.zeros((6,), dt))
-    elif int(mx.jnt_type[int(mx.dof_jntid[i])]) == tendons.HINGE:
+  cdof = {}
+  for i, a in poses.axis.items():
+    if int(mx.jnt_type[int(mx.dof_jntid[i])]) == tendons.HINGE:
       c = centre[int(root[int(mx.dof_bodyid[i])])]
-      rows.append(jnp.concatenate([a, jnp.cross(a, c - poses.anchor[i])]))
+      cdof[i] = jnp.concatenate([a, jnp.cross(a, c - poses.anchor[i])])
     else:
-      rows.append(jnp.concatenate([zero, a]))
-  return tendons.Frames(xpos, xmat, ref, jnp.stack(rows))
+      cdof[i] = jnp.concatenate([jnp.zeros_like(a), a])
+  return tendons.Frames(poses.xpos, poses.xmat, {b: centre[int(root[b])] for b in poses.xpos},
+                        cdof)
 
 
 def _tendon_terms(mx, frames, qpos, need, dofs, springs: bool):

@@ -153,7 +153,7 @@ def _matmul(a, b):
   return tuple((_dot(r, cols[0]), _dot(r, cols[1]), _dot(r, cols[2])) for r in a)
 
 
-def _quat_mats(q):
+def quat_mats(q):
   """Rotation matrices (n, 3, 3) of unit quaternions (n, 4) (w, x, y, z), as one array op."""
   w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
   return jnp.stack([
@@ -222,7 +222,7 @@ def body_poses(mx, need, joint_value) -> Poses:
   """
   parent = np.asarray(mx.body_parentid)
   dt = mx.body_pos.dtype
-  bq = _quat_mats(mx.body_quat)
+  bq = quat_mats(mx.body_quat)
   joints = _joint_arrays(mx)
   xpos = {0: jnp.zeros((3,), dt)}
   xmat = {0: jnp.eye(3, dtype=dt)}
@@ -331,7 +331,7 @@ def chain_terms(mx, chains, poses: Poses, *, mass: bool = True, gravity: bool = 
   """
   parent = np.asarray(mx.body_parentid)
   xpos, xmat, dofs = _split(mx, poses)
-  iquat = _quat_mats(mx.body_iquat) if mass or gravity else None
+  iquat = quat_mats(mx.body_iquat) if mass or gravity else None
   dt = mx.body_pos.dtype
   full = lambda x: jnp.asarray(x, dt)[None]
   parts, sizes = [], []

@@ -41,7 +41,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from ftm_jax.hand import wrapping
+from ftm_jax.hand import rigid, wrapping
 
 _JOINT, _PULLEY, _SITE, _SPHERE, _CYLINDER = 1, 2, 3, 4, 5
 HINGE = 3  # mjJNT_HINGE
@@ -62,27 +62,31 @@ class TendonState(NamedTuple):
 
 
 class Frames(NamedTuple):
-  """The body poses and dof motions a :func:`tendon_state` is computed from (MJX data after
-  ``mjx.kinematics`` and ``com_pos``: :func:`frames_from_data`; or the hand's own rigid-body poses).
-  Rows of bodies and dofs the tendons do not involve are not read.
+  """The body poses and dof motions a :func:`tendon_state` is computed from, per body and per dof
+  (MJX data after ``mjx.kinematics`` and ``com_pos``: :func:`frames_from_data`; or the hand's own
+  rigid-body poses). Only the bodies and dofs the tendons involve need entries.
 
   Attributes:
-    xpos: (nbody, 3) body positions in world (m).
-    xmat: (nbody, 3, 3) body orientations.
-    ref: (nbody, 3) each body's reference point, one per kinematic tree (MJX: the tree's
-      ``subtree_com``).
-    cdof: (nv, 6) each dof's motion ``[w, v]`` per unit speed: angular velocity w and the velocity v
-      of its tree's reference point (MJX's ``cdof``).
+    xpos: body id -> (3,) position in world (m).
+    xmat: body id -> (3, 3) orientation.
+    ref: body id -> (3,) the reference point of the body's kinematic tree (one per tree; MJX: the
+      tree's ``subtree_com``).
+    cdof: dof id -> (6,) the dof's motion ``[w, v]`` per unit speed: angular velocity w and the
+      velocity v of its tree's reference point (MJX's ``cdof``).
   """
-  xpos: jnp.ndarray
-  xmat: jnp.ndarray
-  ref: jnp.ndarray
-  cdof: jnp.ndarray
+  xpos: dict
+  xmat: dict
+  ref: dict
+  cdof: dict
 
 
 def frames_from_data(mx, d) -> Frames:
-  """:class:`Frames` of MJX data after ``mjx.kinematics`` and ``mjx.com_pos``."""
-  return Frames(d.xpos, d.xmat, d.subtree_com[np.asarray(mx.body_rootid)], d.cdof)
+  """:class:`Frames` of MJX data after ``mjx.kinematics`` and ``mjx.com_pos`` (every body and dof)."""
+  root = np.asarray(mx.body_rootid)
+  bodies = range(mx.nbody)
+  return Frames({b: d.xpos[b] for b in bodies}, {b: d.xmat[b] for b in bodies},
+                {b: d.subtree_com[int(root[b])] for b in bodies},
+                {i: d.cdof[i] for i in range(mx.nv)})
 
 
 def supported(mx, dofs) -> str | None:
@@ -197,39 +201,15 @@ def bodies(mx, tendons) -> tuple[int, ...]:
   return tuple(sorted({int(b) for b in site_body[sites]} | {int(b) for b in geom_body[w[:, 1]]}))
 
 
-def _rotate(mat, v):
-  """(K, 3): ``mat[k] @ v[k]`` for (K, 3, 3) and (K, 3)."""
-  return jnp.einsum("kij,kj->ki", mat, v)
-
-
-def _quat_mat(q):
-  """(..., 3, 3) rotation matrices of unit quaternions (..., 4) ``(w, x, y, z)``."""
-  w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-  rows = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-          [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-          [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
-  return jnp.stack([jnp.stack(r, -1) for r in rows], -2)
-
-
-def _rows(n: int, parts):
-  """The (n, ...) array whose rows ``idx`` are ``values`` for each ``(idx, values)`` of ``parts``
-  (static indices; rows stacked, no scatter)."""
-  if len(parts) == 1 and np.array_equal(parts[0][0], np.arange(n)):
-    return parts[0][1]
-  where = {}
-  for idx, values in parts:
-    for k, i in enumerate(np.asarray(idx, int)):
-      where[int(i)] = (values, k)
-  return jnp.stack([where[i][0][where[i][1]] for i in range(n)])
-
-
 def tendon_state(mx, frames: Frames, qpos, tendons, dofs) -> TendonState:
   """Lengths and moment arms ``ten_J[tendons][:, dofs]`` at one configuration (see the module
   docstring; :func:`supported` must hold).
 
   Each wrap is solved in its geom's frame, where a site on the geom's own body has constant
   coordinates; lengths are frame-independent, and only segments between two bodies (which alone
-  have a moment) are placed in the world.
+  have a moment) are placed in the world. Every point is computed from its own body's pose and the
+  points are stacked (no gathers from batched arrays: vmapped, those cost several times the
+  arithmetic on XLA:CPU); static metadata is reordered instead of results.
 
   Args:
     mx: MJX model.
@@ -244,77 +224,84 @@ def tendon_state(mx, frames: Frames, qpos, tendons, dofs) -> TendonState:
   """
   tendons = tuple(int(t) for t in tendons)
   dofs = np.asarray(dofs, int)
-  dtype = frames.xpos.dtype
+  dtype = qpos.dtype
   paths = _paths(mx, tendons)
   site_body, geom_body = np.asarray(mx.site_bodyid), np.asarray(mx.geom_bodyid)
   n_rows = len(tendons)
 
-  def world(ids):  # sites in the world frame
-    b = site_body[ids]
-    return frames.xpos[b] + _rotate(frames.xmat[b], mx.site_pos[ids])
+  def world(s):  # site s in the world frame
+    b = int(site_body[s])
+    return frames.xpos[b] + frames.xmat[b] @ mx.site_pos[int(s)]
 
   lengths = []  # (rows, values) to add
-  ends = []     # moment segments: (p0, body0, p1, body1, rows, divisors, active)
+  ends = []     # moment segments: (p0s, body0, p1s, body1, rows, divisors, active)
   if len(paths.pairs):
     a, b = paths.pairs[:, 0], paths.pairs[:, 1]
-    pa, pb = world(a), world(b)
-    lengths.append((paths.pair_row, jnp.linalg.norm(pb - pa, axis=-1) / paths.pair_div))
-    mv = site_body[a] != site_body[b]
-    if mv.any():
-      ends.append((pa[mv], site_body[a][mv], pb[mv], site_body[b][mv], paths.pair_row[mv],
-                   paths.pair_div[mv], jnp.ones((int(mv.sum()),), bool)))
+    pa, pb = [world(s) for s in a], [world(s) for s in b]
+    lengths.append((paths.pair_row, jnp.linalg.norm(jnp.stack(pb) - jnp.stack(pa), axis=-1)
+                    / paths.pair_div))
+    mv = np.flatnonzero(site_body[a] != site_body[b])
+    if mv.size:
+      ends.append(([pa[i] for i in mv], site_body[a][mv], [pb[i] for i in mv], site_body[b][mv],
+                   paths.pair_row[mv], paths.pair_div[mv], [True] * mv.size))
   if len(paths.wraps):
-    w = paths.wraps
-    n = len(w)
-    g, gb = w[:, 1], geom_body[w[:, 1]]
-    qg = _quat_mat(mx.geom_quat[g])  # the geoms' orientations in their bodies' frames
-
-    def local(ids, k):  # sites ids[k] in the frames of wraps k's geoms
-      same = site_body[ids[k]] == gb[k]
-      parts = []
-      if same.any():  # constant: Q_g^T (site_pos - geom_pos)
-        j = k[same]
-        parts.append((np.flatnonzero(same), mx.site_pos[ids[j]] - mx.geom_pos[g[j]]))
-      if not same.all():  # Q_g^T (R_gb^T (x_site - x_gb) - geom_pos)
-        j = k[~same]
-        rel = world(ids[j]) - frames.xpos[gb[j]]
-        parts.append((np.flatnonzero(~same), jnp.einsum("kji,kj->ki", frames.xmat[gb[j]], rel)
-                      - mx.geom_pos[g[j]]))
-      return jnp.einsum("kji,kj->ki", qg[k], _rows(len(k), parts))
-    has_side = w[:, 3] >= 0
-    side_ids = np.where(has_side, w[:, 3], w[:, 0])  # no side site: any point (not used)
+    has_side = paths.wraps[:, 3] >= 0
+    side_all = np.where(has_side, paths.wraps[:, 3], paths.wraps[:, 0])  # no side site: unused
+    gb_all = geom_body[paths.wraps[:, 1]]
     # wraps whose sites all sit on the geom's body are the same at every configuration: solved
-    # apart, so that they stay outside the batch
-    on_one_body = ((site_body[w[:, 0]] == gb) & (site_body[w[:, 2]] == gb)
-                   & (site_body[side_ids] == gb))
+    # apart, so that they stay outside the batch; wraps are grouped (cylinders, spheres) x
+    # (constant, moving) and the static arrays put in that order
+    on_one_body = ((site_body[paths.wraps[:, 0]] == gb_all)
+                   & (site_body[paths.wraps[:, 2]] == gb_all) & (site_body[side_all] == gb_all))
+    groups = [np.flatnonzero((paths.wrap_sphere == sphere) & (on_one_body == const))
+              for sphere in (False, True) for const in (True, False)]
+    kinds = [sphere for sphere in (False, True) for _ in (True, False)]
+    order = np.concatenate(groups)
+    w, side, has_side = paths.wraps[order], side_all[order], has_side[order]
+    row, div = paths.wrap_row[order], paths.wrap_div[order]
+    g = w[:, 1]
+    gb = geom_body[g]
+    qg = rigid.quat_mats(mx.geom_quat[g])  # the geoms' orientations in their bodies' frames
+
+    def local(s, k):  # site s in the frame of wrap k's geom
+      if site_body[s] == gb[k]:  # constant: Q_g^T (site_pos - geom_pos)
+        return qg[k].T @ (mx.site_pos[int(s)] - mx.geom_pos[int(g[k])])
+      b = int(gb[k])  # Q_g^T (R_gb^T (x_site - x_gb) - geom_pos)
+      return qg[k].T @ (frames.xmat[b].T @ (world(s) - frames.xpos[b]) - mx.geom_pos[int(g[k])])
+
     size = mx.geom_size[g, 0]
-    parts, p0s, p1s = [], [], []
-    for sphere in (False, True):
-      for const in (True, False):
-        k = np.flatnonzero((paths.wrap_sphere == sphere) & (on_one_body == const))
-        if k.size:
-          p0, p1 = local(w[:, 0], k), local(w[:, 2], k)
-          parts.append((k, wrapping.wrap_local(p0, p1, local(side_ids, k), size[k],
-                                               jnp.asarray(has_side[k]), sphere)))
-          p0s.append((k, p0))
-          p1s.append((k, p1))
-    wl, t0, t1 = (_rows(n, [(k, r[i]) for k, r in parts]) for i in range(3))
-    p0, p1 = _rows(n, p0s), _rows(n, p1s)
+    p0, p1, wl, t0, t1 = [], [], [], [], []
+    at = 0
+    for sphere, group in zip(kinds, groups):
+      k = np.arange(at, at + group.size)
+      at += group.size
+      if not k.size:
+        continue
+      a0 = jnp.stack([jnp.asarray(local(w[i, 0], i), dtype) for i in k])
+      a1 = jnp.stack([jnp.asarray(local(w[i, 2], i), dtype) for i in k])
+      sd = jnp.stack([jnp.asarray(local(side[i], i), dtype) for i in k])
+      res = wrapping.wrap_local(a0, a1, sd, size[k], jnp.asarray(has_side[k]), sphere)
+      for out, v in zip((p0, p1, wl, t0, t1), (a0, a1) + tuple(res)):
+        out.append(v)
+    p0, p1, wl, t0, t1 = (jnp.concatenate(x) for x in (p0, p1, wl, t0, t1))
     wrapped = wl >= 0
     norm = lambda v: jnp.linalg.norm(v, axis=-1)
     seg = jnp.where(wrapped, norm(t0 - p0) + wl + norm(p1 - t1), norm(p1 - p0))
-    lengths.append((paths.wrap_row, seg / paths.wrap_div))
+    lengths.append((row, seg / div))
     # segments between bodies, in the world: s0 -> s1 unwrapped, s0 -> t0 and t1 -> s1 wrapped
     b0, b1 = site_body[w[:, 0]], site_body[w[:, 2]]
-    on_geom = lambda t, k: frames.xpos[gb[k]] + _rotate(frames.xmat[gb[k]], mx.geom_pos[g[k]]
-                                                  + jnp.einsum("kij,kj->ki", qg[k], t[k]))
+
+    def on_geom(t, k):  # wrap k's tangent point t (its geom's frame) in the world
+      b = int(gb[k])
+      return frames.xpos[b] + frames.xmat[b] @ (mx.geom_pos[int(g[k])] + qg[k] @ t[k])
     for mv, p, bp, q, bq, active in (
-        (b0 != b1, lambda k: world(w[k, 0]), b0, lambda k: world(w[k, 2]), b1, ~wrapped),
-        (b0 != gb, lambda k: world(w[k, 0]), b0, lambda k: on_geom(t0, k), gb, wrapped),
-        (gb != b1, lambda k: on_geom(t1, k), gb, lambda k: world(w[k, 2]), b1, wrapped)):
+        (b0 != b1, lambda k: world(w[k, 0]), b0, lambda k: world(w[k, 2]), b1, lambda k: ~wrapped[k]),
+        (b0 != gb, lambda k: world(w[k, 0]), b0, lambda k: on_geom(t0, k), gb, lambda k: wrapped[k]),
+        (gb != b1, lambda k: on_geom(t1, k), gb, lambda k: world(w[k, 2]), b1, lambda k: wrapped[k])):
       k = np.flatnonzero(mv)
       if k.size:
-        ends.append((p(k), bp[k], q(k), bq[k], paths.wrap_row[k], paths.wrap_div[k], active[k]))
+        ends.append(([p(i) for i in k], bp[k], [q(i) for i in k], bq[k], row[k], div[k],
+                     [active(i) for i in k]))
   length = jnp.zeros((n_rows,), dtype)
   for rows_, values in lengths:
     scatter = np.zeros((n_rows, len(rows_)))
@@ -322,20 +309,22 @@ def tendon_state(mx, frames: Frames, qpos, tendons, dofs) -> TendonState:
     length = length + jnp.asarray(scatter, dtype) @ values.astype(dtype)
   moment = jnp.zeros((n_rows, len(dofs)), dtype)
   if ends:
-    cat = lambda i: (jnp.concatenate([e[i] for e in ends]) if i in (0, 2, 6)
-                     else np.concatenate([e[i] for e in ends]))
-    a, ba, b, bb, row, div, on = (cat(i) for i in range(7))
+    a = jnp.stack([x for e in ends for x in e[0]]).astype(dtype)
+    b = jnp.stack([x for e in ends for x in e[2]]).astype(dtype)
+    on = jnp.stack([jnp.asarray(x) for e in ends for x in e[6]])
+    ba, bb, row_, div_ = (np.concatenate([e[i] for e in ends]) for i in (1, 3, 4, 5))
     dif = b - a
     seg_len = jnp.linalg.norm(dif, axis=-1)
     small = seg_len < _MINVAL
     unit = jnp.where(small[:, None], jnp.asarray([1.0, 0.0, 0.0], dtype),
                      dif / jnp.where(small, 1.0, seg_len)[:, None])
-    moment = _moments(mx, frames, dofs, n_rows, row, div, on, unit, ((b, bb, 1.0), (a, ba, -1.0)))
-  for row_, qadr, dadr, coef in paths.fixed:
-    length = length.at[row_].add(coef * qpos[qadr])
+    moment = _moments(mx, frames, dofs, n_rows, row_, div_, on, unit,
+                      ((b, bb, 1.0), (a, ba, -1.0)))
+  for r, qadr, dadr, coef in paths.fixed:
+    length = length.at[r].add(coef * qpos[qadr])
     col = np.flatnonzero(dofs == dadr)
     if col.size:
-      moment = moment.at[row_, int(col[0])].set(coef)
+      moment = moment.at[r, int(col[0])].set(coef)
   return TendonState(length, moment)
 
 
@@ -346,10 +335,10 @@ def _moments(mx, frames, dofs, n_rows, row, div, on, unit, ends):
 
   Static 0/1 matrices do the sums: ends -> (body, row) cells -> (row, dof) pairs that have any."""
   dtype = unit.dtype
-  com = frames.ref
   scale = jnp.where(on, 1.0, 0.0).astype(dtype) / jnp.asarray(div, dtype)
-  e = jnp.concatenate([jnp.concatenate([jnp.cross(p - com[body], unit), unit], axis=-1)
-                       * (sign * scale)[:, None] for p, body, sign in ends])  # (K, 6)
+  e = jnp.concatenate([
+      jnp.concatenate([jnp.cross(p - jnp.stack([frames.ref[int(x)] for x in body]), unit), unit],
+                      axis=-1) * (sign * scale)[:, None] for p, body, sign in ends])  # (K, 6)
   body = np.concatenate([b for _, b, _ in ends])
   rows = np.concatenate([row for _ in ends])
   cells = sorted({(int(b), int(r)) for b, r in zip(body, rows)})
@@ -366,7 +355,7 @@ def _moments(mx, frames, dofs, n_rows, row, div, on, unit, ends):
     for j, (_, rc) in enumerate(cells):
       to_pair[p, j] = float(rc == r and moves[j, i])
   v = jnp.asarray(to_pair @ to_cell, dtype) @ e  # (P, 6): each pair's summed 6-vector
-  vals = jnp.sum(v * frames.cdof[dofs[[i for _, i in pairs]]], axis=-1)
+  vals = jnp.sum(v * jnp.stack([frames.cdof[int(dofs[i])] for _, i in pairs]).astype(dtype), axis=-1)
   place = np.zeros((n_rows * len(dofs), len(pairs)))
   place[[r * len(dofs) + i for r, i in pairs], np.arange(len(pairs))] = 1.0
   return (jnp.asarray(place, dtype) @ vals).reshape(n_rows, len(dofs))

@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 import tendon_oracle as T_oracle
-from ftm_jax.hand import kinematics, tendons, wrapping
+from ftm_jax.hand import kinematics, rigid, tendons, wrapping
 
 N = 300
 
@@ -172,7 +172,7 @@ def _random_wraps(rng, w, sphere):
   gpos = rng.normal(size=(w, 3)) * 0.005
   quat = rng.normal(size=(w, 4))
   quat /= np.linalg.norm(quat, axis=1, keepdims=True)
-  gmat = np.stack([np.asarray(tendons._quat_mat(q)) for q in quat])
+  gmat = np.asarray(rigid.quat_mats(jnp.asarray(quat)))
   r = rng.uniform(0.002, 0.01, w)
   side = rng.normal(size=(w, 3)) * 0.02
   has = rng.uniform(size=w) < 0.5
