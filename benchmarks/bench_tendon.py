@@ -24,6 +24,11 @@ alone and timed (best of the repeats); each stage's cost is the difference to th
 Path ``mjx``: MJX's ``tendon`` and ``passive`` over the whole model; path ``ftm_jax``: what the map
 runs where it applies, :mod:`ftm_jax.hand.tendons` for the tendons and dofs the fingers need.
 
+One ``interleaved`` case per hand builds both maps in one process and times them alternately
+(``ROUNDS`` rounds of C(q) then frozen): the slowdown of each round is between runs seconds apart.
+The isolated cases' ratio also carries any drift of the host's speed over the minutes between them
+(up to ~25 % on the 2-core hosts of this project).
+
 Throughput is finger-candidates per second of the compiled map program (``run_seconds``), median over
 the repeats after a first (compiling) call. Both cases evaluate every candidate in full
 (``prune=False``): the exact pruning (``ftm_jax.maps.pruning``) applies to constant C only, so
@@ -47,6 +52,8 @@ SPECS = {"menagerie": "assets/examples/menagerie_shadow_mjcf.toml",
 
 FULL = dict(voxel_size=0.002, candidates=1 << 18, chunk=1 << 14, repeats=3,
             fingers=["index", "middle", "ring", "little", "thumb"])
+#: Alternating rounds of the ``interleaved`` cases.
+ROUNDS = 5
 QUICK = dict(voxel_size=0.004, candidates=1 << 12, chunk=1 << 12, repeats=1, fingers=["index"])
 
 
@@ -86,6 +93,32 @@ def _map_case(case: dict) -> dict:
           "throughput_best_items_per_s": evaluated / min(runs),
           "time_per_item_s": med / evaluated, "per_finger": per_finger,
           "pruned": meta["pruned"], "dtype": meta["dtype"], "_memory": memory}
+
+
+def _interleaved_case(case: dict) -> dict:
+  """Both maps of a hand in one process, their timed runs alternating (C(q), frozen, C(q), ...):
+  each round's ratio is taken between runs seconds apart, so a drift of the host's speed over the
+  minutes between the isolated cases does not enter it."""
+  import jax
+  from ftm_jax.hand.model import load_hand
+  from ftm_jax.maps import build_map
+
+  hand = load_hand(str(common.ROOT / SPECS[case["spec"]]))
+  hands = {"cq": hand, "frozen": frozen(hand)}
+  fingers = [f for f in case["fingers"] if f in hand.fingers]
+  kw = dict(voxel_size=case["voxel_size"], candidates=case["candidates"],
+            chunk_size=case["chunk"], key=jax.random.key(case["seed"]), prune=False)
+  for h in hands.values():
+    build_map(h, fingers, **kw)  # compile
+  runs = {"cq": [], "frozen": []}
+  for _ in range(case["rounds"]):
+    for name, h in hands.items():
+      maps = build_map(h, fingers, **kw)
+      runs[name].append(next(iter(maps.values())).metadata["run_seconds"])
+  ratios = [c / f for c, f in zip(runs["cq"], runs["frozen"])]
+  return {"rounds": case["rounds"], "run_seconds": runs, "slowdowns": ratios,
+          "slowdown_median": float(np.median(ratios)), "slowdown_min": min(ratios),
+          "slowdown_max": max(ratios)}
 
 
 #: The prefixes of the MJX pass the ``stages`` case times, in order.
@@ -167,7 +200,8 @@ def label(case: dict) -> str:
 
 
 def run_case(case: dict) -> dict:
-  return common.dispatch(case, {"map": _map_case, "stages": _stages_case})
+  return common.dispatch(case, {"map": _map_case, "stages": _stages_case,
+                                "interleaved": _interleaved_case})
 
 
 def add_arguments(p) -> None:
@@ -204,10 +238,16 @@ def main(args) -> list:
   cases += [dict(kind="stages", spec=h, path=path, chunk=p["chunk"], repeats=p["repeats"],
                  seed=p["seed"], label=f"stages {h} {path}")
             for h in SPECS for path in ("mjx", "ftm_jax")]
+  cases += [dict(base, kind="interleaved", spec=h, rounds=ROUNDS if not args.quick else 1,
+                 label=f"interleaved {h}") for h in SPECS]
   results = common.run_cases(MODULE, cases, x64=False, isolate=not args.quick, timeout_s=3000)
   device = common.device_tag(args, results)
-  stages = {}
+  stages, interleaved = {}, {}
   for r in results:
+    if r["case"]["kind"] == "interleaved":
+      interleaved[r["case"]["spec"]] = {
+          k: r.get(k) for k in ("rounds", "run_seconds", "slowdowns", "slowdown_median",
+                                "slowdown_min", "slowdown_max", "error")}
     if r["case"]["kind"] == "stages":
       stages.setdefault(r["case"]["spec"], {})[r["case"]["path"]] = {
           k: r.get(k) for k in ("stages", "chunk", "ntendon", "tendons_computed", "nwrap", "nv",
@@ -225,6 +265,8 @@ def main(args) -> list:
       headline[f"{h}_cq_finger_candidates_per_s"] = e["throughput_items_per_s"]
       headline[f"{h}_frozen_c_finger_candidates_per_s"] = b["throughput_items_per_s"]
       headline[f"{h}_slowdown"] = b["throughput_items_per_s"] / e["throughput_items_per_s"]
+    if interleaved.get(h, {}).get("slowdown_median") is not None:
+      headline[f"{h}_slowdown_interleaved"] = interleaved[h]["slowdown_median"]
       if h == "menagerie":  # fixed tendons: C(q) is constant, so the two maps must be equal
         headline["menagerie_maps_equal"] = all(
             e["per_finger"][n]["reachable_voxels"] == b["per_finger"][n]["reachable_voxels"]
@@ -244,5 +286,10 @@ def main(args) -> list:
                          "fingers, candidates and seed, measured in this run (ratio < 1: slower)",
       "headline": headline,
       "stages": stages,
+      "interleaved": interleaved,
+      "interleaved_note": "per hand, both maps compiled in one process and timed alternately "
+                          "(C(q), frozen) for the rounds: slowdown = C(q) run seconds / the frozen "
+                          "run's right after it (robust to the host's speed drifting between the "
+                          "isolated cases)",
   })
   return [common.write_and_report(NAME, device, "f32", payload, "finger-candidates/s", 28)]
