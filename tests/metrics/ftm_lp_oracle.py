@@ -111,8 +111,30 @@ def ray_block_lp(maps, rhs, bounds):
   for i in range(r):
     res = linprog(cost[:nv], A_eq=maps[i], b_eq=rhs[i], bounds=bounds[:nv], method="highs",
                   options=HIGHS)
+    if res.status not in (0, 3):  # infeasible, or stopped on numerical difficulties
+      res = _recheck(cost[:nv], maps[i], rhs[i], bounds[:nv])
     out[i] = res.x[0] if res.status == 0 else (np.inf if res.status == 3 else np.nan)
   return out
+
+
+def _recheck(cost, a_eq, b_eq, bounds):
+  """A block HiGHS does not solve at the tight tolerances (infeasible, or stopped on numerical
+  difficulties), solved again at HiGHS's defaults: an optimum whose point meets the equalities to
+  1e-9 of their scale and the bounds exactly is taken; otherwise the block counts as infeasible.
+  (On an ill-conditioned block, cond(J) ~ 1e5, the tight run can stop with "numerical
+  difficulties" on a block that has a solution: seen once, on an AMD EPYC host, for a block that
+  solves at the defaults with a residual of 5e-10.)"""
+  res = linprog(cost, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
+  if res.status != 0:
+    return res
+  x = res.x
+  scale = max(1.0, float(np.abs(a_eq).max() * np.abs(x).max()), float(np.abs(b_eq).max()))
+  lo = np.array([-np.inf if b[0] is None else b[0] for b in bounds])
+  hi = np.array([np.inf if b[1] is None else b[1] for b in bounds])
+  if np.abs(a_eq @ x - b_eq).max() <= 1e-9 * scale and np.all(x >= lo) and np.all(x <= hi):
+    return res
+  res.status = 2
+  return res
 
 
 def _peak_force_blocks(jac, coupling, directions, model, bias):
