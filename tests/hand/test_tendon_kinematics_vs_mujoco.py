@@ -192,10 +192,10 @@ def results(tmp_path_factory):
 
 #: float32 coupling and passive torques are held to 1e-5 away from wrap/no-wrap transitions: more
 #: than this distance (m) from one (:func:`tendon_oracle.wrap_margin`; 5.5 % of these 1,000
-#: configurations are closer). Nearer, float32 rounding of the geom-frame coordinates (~2e-8 m)
-#: decides whether a cylinder wraps (e.g. whether the tangent segments of a um-long arc cross), the
-#: two outcomes' moment arms differing by up to ~2e-4 relative (2.2e-4 measured, at 2.7 um);
-#: :func:`test_float32_near_tangency_bounded` bounds those configurations apart.
+#: configurations are closer). Nearer, a cylinder's moment arm is ill-conditioned in float32: the
+#: rounding of the geom-frame coordinates (~2e-8 m) moves the tangent points by a fraction of the
+#: um-sized margin (and can decide whether the cylinder wraps at all): 2.2e-4 relative measured, at
+#: 2.7 um; :func:`test_float32_near_tangency_bounded` bounds those configurations apart.
 TANGENCY = 5e-6
 NEAR_TANGENCY_RTOL = 5e-4
 
