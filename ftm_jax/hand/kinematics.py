@@ -186,7 +186,7 @@ def _frames(mx, poses: rigid.Poses) -> tendons.Frames:
             for t, bs in trees.items()}
   cdof = {}
   for i, a in poses.axis.items():
-    if int(mx.jnt_type[int(mx.dof_jntid[i])]) == tendons.HINGE:
+    if int(mx.jnt_type[int(mx.dof_jntid[i])]) == rigid.HINGE:
       c = centre[int(root[int(mx.dof_bodyid[i])])]
       cdof[i] = jnp.concatenate([a, jnp.cross(a, c - poses.anchor[i])])
     else:

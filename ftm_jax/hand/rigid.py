@@ -38,7 +38,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-_SLIDE, _HINGE = 2, 3  # mjJNT_SLIDE, mjJNT_HINGE
+SLIDE, HINGE = 2, 3  # mjJNTSLIDE, mjJNTHINGE
 _GRAVITY_BIT = 128  # mjDSBL_GRAVITY
 
 
@@ -110,7 +110,7 @@ def supported(mx, chains, extra=()) -> str | None:
   for b in bodies(mx, chains, extra):
     start, num = int(mx.body_jntadr[b]), int(mx.body_jntnum[b])
     for j in range(start, start + num):
-      if int(jtype[j]) not in (_SLIDE, _HINGE):
+      if int(jtype[j]) not in (SLIDE, HINGE):
         return f"body {b} moves by a free or ball joint (joint {j})"
   return None
 
@@ -236,7 +236,7 @@ def body_poses(mx, need, joint_value) -> Poses:
     for j in range(start, start + num):
       axis, anchor = mat @ mx.jnt_axis[j], pos + mat @ mx.jnt_pos[j]
       dq = values[j] - mx.qpos0[int(mx.jnt_qposadr[j])]
-      if int(mx.jnt_type[j]) == _HINGE:
+      if int(mx.jnt_type[j]) == HINGE:
         mat = mat @ _axis_angle(joints, j, dq)
         pos = anchor - mat @ mx.jnt_pos[j]
       else:
@@ -255,7 +255,7 @@ class _Dof(NamedTuple):
 
 def _split(mx, poses: Poses):
   """:class:`Poses` as 3-tuples and rows of scalars (see the note above :func:`_vec`)."""
-  hinge = lambda d: int(mx.jnt_type[int(mx.dof_jntid[d])]) == _HINGE
+  hinge = lambda d: int(mx.jnt_type[int(mx.dof_jntid[d])]) == HINGE
   dofs = {d: _Dof(_vec(a), _vec(poses.anchor[d]), hinge(d)) for d, a in poses.axis.items()}
   return ({b: _vec(v) for b, v in poses.xpos.items()},
           {b: _rows(v) for b, v in poses.xmat.items()}, dofs)

@@ -44,8 +44,7 @@ import numpy as np
 from ftm_jax.hand import rigid, wrapping
 
 _JOINT, _PULLEY, _SITE, _SPHERE, _CYLINDER = 1, 2, 3, 4, 5
-HINGE = 3  # mjJNT_HINGE
-_HINGE_SLIDE = (2, HINGE)  # mjJNT_SLIDE, mjJNT_HINGE
+_HINGE_SLIDE = (rigid.SLIDE, rigid.HINGE)
 _SPRING_BIT = 32  # mjDSBL_SPRING
 _MINVAL = 1e-15  # mjMINVAL
 
@@ -229,9 +228,14 @@ def tendon_state(mx, frames: Frames, qpos, tendons, dofs) -> TendonState:
   site_body, geom_body = np.asarray(mx.site_bodyid), np.asarray(mx.geom_bodyid)
   n_rows = len(tendons)
 
-  def world(s):  # site s in the world frame
-    b = int(site_body[s])
-    return frames.xpos[b] + frames.xmat[b] @ mx.site_pos[int(s)]
+  placed = {}
+
+  def world(s):  # site s in the world frame (each site placed once)
+    s = int(s)
+    if s not in placed:
+      b = int(site_body[s])
+      placed[s] = frames.xpos[b] + frames.xmat[b] @ mx.site_pos[s]
+    return placed[s]
 
   lengths = []  # (rows, values) to add
   ends = []     # moment segments: (p0s, body0, p1s, body1, rows, divisors, active)

@@ -304,6 +304,7 @@ def test_float32_near_tangency_bounded(results, field):
   """The float32 Aero configurations within :data:`TANGENCY` of a wrap transition (left out of
   :func:`test_matches_mujoco_c_api`): relative error <= 5e-4, finger by finger."""
   r = results["aero", "float32"]
+  assert any(_kept(r, f, field, near=True).any() for f in r["fingers"])  # not vacuous
   worst = {f: _err(r, f, field, near=True) for f in r["fingers"]}
   print(f"[aero/float32/{field}/near tangency] max relative error {max(worst.values()):.2e}")
   assert max(worst.values()) <= NEAR_TANGENCY_RTOL, worst
