@@ -129,7 +129,7 @@ def _profile_case(case: dict) -> dict:
       mjx = mjx_import.mjx()
       qpos = assemble_qpos(frame, chains, q, dtype)
       d = mjx.com_pos(mx, mjx.kinematics(mx, mjx.make_data(mx).replace(qpos=qpos)))
-      return tuple((t.tip, t.jac, t.mass) for t in kinematics._mjx_terms(mx, d, chains, True,
+      return tuple((t.tip, t.jac, t.mass) for t in kinematics.mjx_chain_terms(mx, d, chains, True,
                                                                          False))
     return jax.vmap(one)(*qs)
 

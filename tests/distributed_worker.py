@@ -4,7 +4,7 @@ FTM_JAX_PROCESS_ID in the environment). Process 0 saves every result to the .npz
 
 Usage: python distributed_worker.py OUT.npz [--no-hand]
 
-``--no-hand``: without the whole hand's map (the index finger's map and the sweep only).
+``--no-hand``: without the several fingers' map (the index finger's map and the sweep only).
 """
 
 import sys
@@ -16,10 +16,14 @@ from ftm_jax import distributed
 
 SETTINGS = dict(voxel_size=0.004, candidates=3 * 4096 + 123, chunk_size=2048)
 SWEEP = dict(candidates=4096, chunk_size=2048, batch=1)  # batching: tests/design/test_sweep.py
+#: The fingers of the several-finger map: two, which make one program of two fingers (grids,
+#: selections) as the whole hand's does, at less compile time than five (the 1-process reference
+#: compiles it twice, once per device layout).
+HAND = ("index", "middle")
 FIELDS = ("reachable", "counts", "q", "jli", "fi", "peak_forces", "radius", "dmi", "ftm")
 
 
-def main(out: str, whole_hand: bool = True) -> None:
+def main(out: str, several: bool = True) -> None:
   c = distributed.cluster()
   if c is not None:
     distributed.initialize(c)
@@ -36,8 +40,8 @@ def main(out: str, whole_hand: bool = True) -> None:
   res = {"processes": jax.process_count(), "devices": len(jax.devices())}
   one = build_map(hand, "index", key=key, devices=devices, **SETTINGS)
   built = [("finger", {"index": one})]
-  if whole_hand:
-    built.append(("hand", build_map(hand, None, key=key, devices=devices, **SETTINGS)))
+  if several:
+    built.append(("hand", build_map(hand, list(HAND), key=key, devices=devices, **SETTINGS)))
   for tag, maps in built:
     for n, m in maps.items():
       for f in FIELDS:
@@ -55,7 +59,7 @@ def main(out: str, whole_hand: bool = True) -> None:
   res.update({"sweep.scores": sweep.scores, "sweep.reachable": sweep.reachable,
               "sweep.r_max": sweep.r_max})
   if devices is None and len(jax.devices()) > 1:  # one process, several local devices
-    local = build_map(hand, None, key=key, devices=jax.devices(), **SETTINGS)
+    local = build_map(hand, list(HAND), key=key, devices=jax.devices(), **SETTINGS)
     for n, m in local.items():
       for f in FIELDS:
         res[f"devices.{n}.{f}"] = np.asarray(getattr(m, f))

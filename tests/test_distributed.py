@@ -4,12 +4,12 @@ key: which candidate wins each voxel, and every field copied from it, bitwise; t
 round differently in a separately compiled (sharded) program, R(P_acc), DMI, FtM, the sweep's
 scores, to 1e-6 of the field's largest value (seen: ~2e-7 in float32).
 
-Each run is ``tests/distributed_worker.py`` (a single finger's map, the whole hand's map, a sweep of
-5 designs over 1, 2 or 4 processes). The one-process reference runs with four local devices, so it
-also checks ``build_map(devices=...)`` over the devices of one process. The 2-process run covers
-all three; the 4-process run the finger's map and the sweep (the same candidate count split four
-ways, unevenly: 3 * 4096 + 123), not the whole hand, whose program compiled in each of 4 processes
-on this 2-core machine took ~100 of the run's ~160 s.
+Each run is ``tests/distributed_worker.py`` (a single finger's map, a map of two fingers in one
+program, a sweep of 5 designs over 1, 2 or 4 processes). The one-process reference runs with four
+local devices, so it also checks ``build_map(devices=...)`` over the devices of one process. The
+2-process run covers all three; the 4-process run the finger's map and the sweep (the same candidate
+count split four ways, unevenly: 3 * 4096 + 123), not the two fingers' map, whose program compiled
+in each of 4 processes on a 2-core machine costs more than the rest of the run.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ import pytest
 from ftm_jax import distributed
 from ftm_jax.cli import launch
 from ftm_jax.errors import FtmError
+
+from distributed_worker import HAND
 
 WORKER = Path(__file__).with_name("distributed_worker.py")
 #: The workers compile several programs for tiny inputs: XLA's optimisation passes cost more here
@@ -93,8 +95,9 @@ def reference(tmp_path_factory):
 
 def test_reference_is_not_trivial_and_local_devices_agree(reference):
   assert int(reference["processes"]) == 1 and int(reference["devices"]) == 4
-  for n in ("thumb", "index", "middle", "ring", "little"):
+  for n in HAND:
     assert int(reference[f"hand.{n}.reachable"].sum()) > 500, n
+  assert not any(k.startswith("hand.") and k.split(".")[1] not in HAND for k in reference.files)
   assert int(reference["finger.index.reachable"].sum()) > 500
   s = reference["sweep.scores"]
   assert np.all(np.isfinite(s)) and len(np.unique(s)) == 5  # five designs, five different scores

@@ -105,7 +105,7 @@ def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotati
                              lambda j: qpos[int(mx.jnt_qposadr[j])])
     terms = rigid.chain_terms(mx, chains, poses, mass=mass, gravity=gravity)
   else:
-    terms = _mjx_terms(mx, d, chains, mass, gravity)
+    terms = mjx_chain_terms(mx, d, chains, mass, gravity)
   moments = passive = None
   if tendon_work:
     springs = any(f.passive for f in chains)
@@ -121,7 +121,7 @@ def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotati
     g = t.gravity if gravity else jnp.zeros((m,), dtype)
     c = None if f.inputs is None else input_moments(f, moments(np.asarray(f.dof_adr)), dtype)
     p = passive(np.asarray(f.dof_adr)) if f.passive else None
-    out.append(_in_frame(f, qpos[np.asarray(f.qpos_adr)], t.tip, t.jac, mm, g, c, p,
+    out.append(in_hand_frame(f, qpos[np.asarray(f.qpos_adr)], t.tip, t.jac, mm, g, c, p,
                          frame_rotation, frame_origin))
   return tuple(out)
 
@@ -130,8 +130,21 @@ def _needs_tendons(chains) -> bool:
   return any(f.passive or f.inputs is not None for f in chains)
 
 
-def _mjx_terms(mx, d, chains, mass: bool, gravity: bool):
-  """:class:`~ftm_jax.hand.rigid.ChainTerms` from MJX (any joint types)."""
+def mjx_chain_terms(mx, d, chains, mass: bool, gravity: bool):
+  """The chains' tips, Jacobians, mass matrices and gravity torques from MJX (any joint types),
+  in the world frame and the chains' full joint coordinates: the path :func:`kinematics_from_qpos`
+  takes where :mod:`ftm_jax.hand.rigid` does not apply, and the reference it is tested against.
+
+  Args:
+    mx: MJX model.
+    d: MJX data after ``kinematics`` and ``com_pos``.
+    chains: the fingers' static :class:`~ftm_jax.hand.chain.FingerChain` s.
+    mass: compute the mass matrices (``mjx.crb``, ``full_m``), else None.
+    gravity: compute gravity torques (``qfrc_bias`` of ``mjx.rne`` at zero velocity), else None.
+
+  Returns:
+    A tuple of :class:`~ftm_jax.hand.rigid.ChainTerms`, one per chain.
+  """
   mjx = mjx_import.mjx()
   full = bias = None
   if mass:
@@ -148,9 +161,23 @@ def _mjx_terms(mx, d, chains, mass: bool, gravity: bool):
   return tuple(out)
 
 
-def _in_frame(f: FingerChain, qf, tip, jac, mm, g, c, p, frame_rotation, frame_origin):
+def in_hand_frame(f: FingerChain, qf, tip, jac, mm, g, c, p, frame_rotation, frame_origin):
   """One configuration's :class:`FingerKinematics` in the hand frame and the chain's independent
-  coordinates (``S = dq/du`` of its coupling)."""
+  coordinates u: with ``S = dq/du`` of its coupling at ``qf``, ``J S``, ``S^T M S``, ``S^T G``,
+  ``S^T C`` and ``S^T tau_passive`` (issue 17); the tip and J rotated into the frame.
+
+  Args:
+    f: the chain.
+    qf: (m,) its joint values.
+    tip, jac, mm, g: world tip (3,), Jacobian (3, m), mass matrix (m, m), gravity torque (m,).
+    c: (m, n) coupling C(q) in the full joints, or None.
+    p: (m,) passive torque, or None.
+    frame_rotation: (3, 3) hand frame in world.
+    frame_origin: (3,) hand frame origin in world.
+
+  Returns:
+    The :class:`FingerKinematics`.
+  """
   dtype = tip.dtype
   rot = jnp.asarray(frame_rotation, dtype)
   org = jnp.asarray(frame_origin, dtype)

@@ -20,7 +20,7 @@ import numpy as np
 
 from ftm_jax import cache
 from ftm_jax.errors import FtmError
-from ftm_jax.hand import actuation, mjcf, tendons
+from ftm_jax.hand import actuation, mjcf, rigid, tendons
 from ftm_jax.hand.chain import FingerChain, HandFrame
 from ftm_jax.hand.mjcf_assets import compile_model
 from ftm_jax.hand.mjx_import import mjx
@@ -175,14 +175,6 @@ def _name2id(m, kind, name):
   return mujoco.mj_name2id(m, kind, name)
 
 
-def _ancestors(m, body) -> list[int]:
-  chain = [body]
-  while body != 0:
-    body = int(m.body_parentid[body])
-    chain.append(body)
-  return chain  # body, parent, ..., world
-
-
 def _actuator_torque_limits(m, joint_ids, path, finger):
   """Per-joint torque limits from the MJCF actuators acting on each joint (torque_from="actuators").
 
@@ -269,7 +261,7 @@ def _build_finger(m, entry: FingerEntry, path) -> Finger:
                      finger=name, field="tip")
     tip_offset = entry.tip_offset
   # one chain: root -> joint 1 -> ... -> joint m -> tip, with no unlisted joint in between
-  path_bodies = _ancestors(m, tip_body)[::-1]  # world ... tip
+  path_bodies = [0, *rigid.ancestors(m.body_parentid, tip_body)[::-1]]  # world ... tip
   bodies = [int(m.jnt_bodyid[j]) for j in jids]
   pos = []
   for j, b in zip(entry.joints, bodies):

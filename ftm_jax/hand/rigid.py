@@ -57,7 +57,9 @@ class ChainTerms(NamedTuple):
   gravity: jnp.ndarray | None
 
 
-def _ancestors(parent, b: int) -> list[int]:
+def ancestors(parent, b: int) -> list[int]:
+  """Body b and its ancestors up to, not including, the world: [b, parent(b), ...] (``parent``:
+  MuJoCo's ``body_parentid``)."""
   out = []
   while b > 0:
     out.append(b)
@@ -85,12 +87,12 @@ def bodies(mx, chains, extra=()) -> tuple[int, ...]:
   parent = np.asarray(mx.body_parentid)
   need = set()
   for b in extra:
-    need.update(_ancestors(parent, int(b)))
+    need.update(ancestors(parent, int(b)))
   for f in chains:
-    need.update(_ancestors(parent, f.tip_body))
+    need.update(ancestors(parent, f.tip_body))
     for b in _dof_bodies(mx, f.dof_adr):
       for s in _subtree(parent, b):
-        need.update(_ancestors(parent, s))
+        need.update(ancestors(parent, s))
   return tuple(sorted(need))
 
 
@@ -337,7 +339,7 @@ def chain_terms(mx, chains, poses: Poses, *, mass: bool = True, gravity: bool = 
   parts, sizes = [], []
   for f in chains:
     tip = _add(xpos[f.tip_body], _matvec(xmat[f.tip_body], f.tip_offset))
-    path = set(_ancestors(parent, f.tip_body))
+    path = set(ancestors(parent, f.tip_body))
     jac = [_motion(dofs[d], tip)[1] if b in path else (0.0,) * 3
            for d, b in zip(f.dof_adr, _dof_bodies(mx, f.dof_adr))]
     mm = grav = None
@@ -369,9 +371,9 @@ def _deeper(mx, parent, a: int, b: int):
   ba, bb = _dof_bodies(mx, (a, b))
   if ba == bb:
     return max(a, b)
-  if ba in _ancestors(parent, bb):
+  if ba in ancestors(parent, bb):
     return b
-  if bb in _ancestors(parent, ba):
+  if bb in ancestors(parent, ba):
     return a
   return None
 

@@ -231,11 +231,12 @@ def test_chain_kinematics_equals_the_mjx_path(hand, x64):
     else:
       free = np.asarray(f.coupling.free)
       qs.append(jax.vmap(f.expand)(jnp.asarray(lo[free] + u * (hi[free] - lo[free]))))
-  fast = jax.vmap(lambda *q: kinematics.chain_kinematics(mx, h.frame, chains, q, gravity=True))(*qs)
-  d = jax.vmap(lambda *q: kinematics._mjx_terms(
-      mx, _mjx_data(mx, h.frame, chains, q), chains, True, True))(*qs)
+  fast = jax.jit(jax.vmap(lambda *q: kinematics.chain_kinematics(mx, h.frame, chains, q,
+                                                                  gravity=True)))(*qs)
+  d = jax.jit(jax.vmap(lambda *q: kinematics.mjx_chain_terms(
+      mx, _mjx_data(mx, h.frame, chains, q), chains, True, True)))(*qs)
   for f, k, t, q in zip(chains, fast, d, qs):
-    ref = jax.vmap(lambda qf, tip, jac, mm, g: kinematics._in_frame(
+    ref = jax.vmap(lambda qf, tip, jac, mm, g: kinematics.in_hand_frame(
         f, qf, tip, jac, mm, g, None, None, h.frame.rotation, h.frame.origin))(q, *t)
     for name in ("tip", "jac", "mass", "gravity"):
       np.testing.assert_allclose(getattr(k, name), getattr(ref, name), rtol=1e-10, atol=1e-14,

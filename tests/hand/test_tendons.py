@@ -184,8 +184,8 @@ def test_wrap_equals_mjx_wrap(sphere, x64):
   from mujoco.mjx._src import support  # MJX's own implementation, the reference
   rng = np.random.default_rng(8 + sphere)
   x0, x1, gpos, gmat, r, side, has = _random_wraps(rng, 4000, sphere)
-  ref = jax.vmap(support.wrap, in_axes=(0,) * 8 + (None,) * 4)(
-      x0, x1, gpos, gmat, r, side, has[:, None], np.full(len(r), sphere), False, 5, 1e-3, 0.0)
+  ref = jax.jit(jax.vmap(lambda *a: support.wrap(*a, False, 5, 1e-3, 0.0)))(
+      x0, x1, gpos, gmat, r, side, has[:, None], np.full(len(r), sphere))
   ours = wrapping.wrap(x0, x1, gpos, gmat, r, side, jnp.asarray(has), sphere)
   wl = np.asarray(ref[0]).reshape(-1)
   assert 0.1 < (wl >= 0).mean() < 0.5  # both outcomes are exercised
