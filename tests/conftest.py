@@ -6,18 +6,11 @@ needs a map shares one compiled program (a map program takes ~15-30 s to compile
 ``toy_maps`` makes small maps directly, without a build, for tests of what draws or reads maps.
 The CLI's persistent compilation cache is off for the suite (``FTM_JAX_COMPILE_CACHE=off``, unless
 set): tests must not write into the user's cache; tests/test_compile_cache.py checks it apart.
-
-The suite compiles with XLA's CPU backend at optimisation level 0 (``XLA_FLAGS``, unless set; every
-process it starts inherits it): its programs are many and their inputs small, so LLVM's passes cost
-more than they save (on a 2-core AMD EPYC: tests/hand/test_hand_api_invariants.py 103.6 s at the
-default level, 60.8 s at 0; tests/maps/test_pruning.py 109.9 s and 102.1 s). The level changes how
-XLA's code is optimised, not what it computes; the benchmarks and the CLI run at the default level.
 """
 
 import os
 
 os.environ.setdefault("FTM_JAX_COMPILE_CACHE", "off")
-os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
