@@ -122,7 +122,7 @@ def kinematics_from_qpos(mx, qpos, chains: tuple[FingerChain, ...], frame_rotati
     c = None if f.inputs is None else input_moments(f, moments(np.asarray(f.dof_adr)), dtype)
     p = passive(np.asarray(f.dof_adr)) if f.passive else None
     out.append(in_hand_frame(f, qpos[np.asarray(f.qpos_adr)], t.tip, t.jac, mm, g, c, p,
-                         frame_rotation, frame_origin))
+                             frame_rotation, frame_origin))
   return tuple(out)
 
 
