@@ -20,6 +20,10 @@ inputs made beforehand and kept in memory, so each time is of that stage alone):
   ``ftm_jax.metrics.composite.assess_batch``): compared with the sum of the three above;
 * ``<finger> metrics, every tendon``: the same without merging parallel tendon columns
   (``build_map(..., merge_tendons=False)``), for comparison;
+* ``<finger> trailing metrics`` and ``..., unpadded``: FI, R and JLI as above in one program, at
+  the padded width and at the chunk's own size, where the map pads the chunk
+  (:func:`ftm_jax.geometry.linalg.unaliased`: rows of the trailing layout 4 KiB apart);
+  ``unpadded_cost_per_config_ratio`` is the unpadded time per configuration over the padded one's;
 * ``selection``: the per-voxel best-candidate update of every finger's grid.
 
 Each stage records its time per chunk (median of ``--repeats``), its throughput (configurations per
@@ -101,6 +105,7 @@ def _profile_case(case: dict) -> dict:
   mx = hand.mjx_model
   dtype = mx.body_pos.dtype
   chunk = case["chunk"]
+  width = linalg.unaliased(chunk)  # what the map computes per chunk (padded where rows alias)
   rep = dict(repeats=case["repeats"], min_repeats=3, max_seconds=case["max_seconds"])
   stages = {}
 
@@ -111,14 +116,14 @@ def _profile_case(case: dict) -> dict:
     out = t.pop("result")
     c = _cost(compiled)
     s = {"finger": finger, "per_chunk_median_s": t["median_s"], "per_chunk_min_s": t["min_s"],
-         "times_s": t["times_s"], "configs_per_s": chunk / t["median_s"], **c}
+         "times_s": t["times_s"], "configs_per_s": width / t["median_s"], **c}
     for k, per in (("flops", "flops_per_s"), ("bytes_accessed", "bytes_per_s")):
       s[per] = c[k] / t["median_s"] if c[k] else None
     stages[label] = s
     return out
 
   qs = timed("candidates", lambda sp, key: tuple(
-      cand.sample_configurations(key, chunk, chunk, chains, sp, dtype)), specs, k_run)
+      cand.sample_configurations(key, chunk, width, chains, sp, dtype)), specs, k_run)
 
   def kin(mx, qs):  # the map's path (ftm_jax.hand.rigid)
     out = cand.kinematics_batch(mx, frame, chains, qs, gravity=False)
@@ -170,6 +175,12 @@ def _profile_case(case: dict) -> dict:
         spec, jac, mass, q), spec, jac, mass, q, finger=n))
     timed(f"{n} metrics, every tendon", lambda spec, jac, mass, q: composite.assess_batch(
         spec, jac, mass, q), full, jac, mass, q, finger=n)
+    if width != chunk:  # the same metrics at the unpadded size: trailing rows 4 KiB apart
+      def trailing(spec, jt, mt, qt):
+        return fi(spec, jt, c, d), radius(spec, jt, mt, c), jli(spec, qt)
+      timed(f"{n} trailing metrics", trailing, spec, jt, mt, qt, finger=n)
+      timed(f"{n} trailing metrics, unpadded", trailing, spec, jt[..., :chunk], mt[..., :chunk],
+            qt[..., :chunk], finger=n)
 
   states = tuple(selection.init_state(g.size, ch.num_joints, np.shape(s.directions)[0], dtype)
                  for g, ch, s in zip(grids, chains, specs))
@@ -198,7 +209,11 @@ def _profile_case(case: dict) -> dict:
       for k in ("flops", "bytes"):
         got = v.get(f"{k}_per_s")
         v[f"fraction_of_peak_{k}_per_s"] = got / peak[f"{k}_per_s"] if got else None
-  return {"fingers": list(names), "chunk": chunk, "candidates": case["candidates"],
+  unpadded = {n: stages[f"{n} trailing metrics, unpadded"]["per_chunk_median_s"] / chunk
+              / (stages[f"{n} trailing metrics"]["per_chunk_median_s"] / width)
+              for n in names if f"{n} trailing metrics" in stages}
+  return {"fingers": list(names), "chunk": chunk, "width": width,
+          "candidates": case["candidates"], "unpadded_cost_per_config_ratio": unpadded,
           "n_chunks": n_chunks, "grid_voxels": {n: g.size for n, g in zip(names, grids)},
           "stages": stages, "timed_stages": parts, "pipeline": pipeline,
           "pipeline_scaled_s": total, "fused_vs_parts": fused, "device_peak": peak,

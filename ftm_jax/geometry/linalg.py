@@ -43,6 +43,39 @@ def nbatch(x: jnp.ndarray, core: int) -> int:
   return jnp.ndim(x) - core
 
 
+#: A trailing batch whose rows are a multiple of this many bytes apart is padded (:func:`unaliased`).
+ALIAS_BYTES = 4096
+
+#: Elements added to such a batch: one 64-byte cache line of float32.
+ALIAS_PAD = 16
+
+
+def unaliased(n: int) -> int:
+  """The batch size to compute ``n`` configurations at in the trailing layout: ``n``, or
+  ``n + ALIAS_PAD`` where rows of ``n`` float64 would be a multiple of ``ALIAS_BYTES`` apart.
+
+  The rows of a (k, n) array are ``n * itemsize`` bytes apart. Where that is a multiple of 4 KiB
+  (n a multiple of 1024 in float32, of 512 in float64) the dozens of rows an unrolled loop reads
+  at once fall into the same L1 cache sets and evict one another. On the 2-core AMD EPYC used
+  here, ``thin_qr`` of a (3, 5, n) J took 31.4 ms at n = 16384 and 4.2 ms at n = 16000, and a
+  whole-hand map of 2^20 candidates 24 s in chunks of 16384 and 10 s in chunks of 16320. The
+  padded entries are computed and dropped (:func:`pad_trailing`); a few more configurations cost
+  less than the conflicts.
+  """
+  n = int(n)
+  return n + ALIAS_PAD if n > 0 and (n * 8) % ALIAS_BYTES == 0 else n
+
+
+def pad_trailing(x: jnp.ndarray, size: int) -> jnp.ndarray:
+  """``x`` with its last axis extended to ``size`` by copies of its first entry along that axis
+  (finite inputs for the entries a caller drops again; see :func:`unaliased`)."""
+  extra = size - x.shape[-1]
+  if extra <= 0:
+    return x
+  fill = jnp.broadcast_to(x[..., :1], x.shape[:-1] + (extra,))
+  return jnp.concatenate([x, fill], axis=-1)
+
+
 def sum_leading(x: jnp.ndarray) -> jnp.ndarray:
   """Sum over the leading (structure) axis as an explicit chain of adds.
 

@@ -6,7 +6,10 @@ voxel) or :class:`IkCandidates` (random seeds per target voxel centre, solved by
 damped least squares; seeds that do not end in their voxel are discarded). All requested fingers are
 evaluated together: one MJX pass over a whole-hand configuration gives a candidate of every finger.
 Candidates are processed in chunks inside a ``lax.scan`` (optionally sharded over devices), so peak
-memory is set by the chunk size, not by the number of candidates.
+memory is set by the chunk size, not by the number of candidates. A chunk whose size would put the
+rows of its trailing-batch arrays 4 KiB apart (a power of two such as 2^14) is computed with 16
+dead candidates more (:func:`ftm_jax.geometry.linalg.unaliased`), which made the CPU map 2.3x
+faster on the AMD host.
 
 Static (the program's shape): the hand's chains and frame, the grid shapes, the candidate source and
 its chunking, the force model, gravity. Traced (arguments): the MJX model, the finger specs, the key,
@@ -27,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ftm_jax.geometry import linalg
 from ftm_jax.hand.chain import FingerChain, HandFrame, finger_key
 from ftm_jax.hand.ik import dls_step
 from ftm_jax.hand import kinematics
@@ -181,6 +185,7 @@ def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, so
   """
   n_chunks = source.n_chunks
   chunk = source.chunk
+  width = linalg.unaliased(chunk)  # a chunk is computed with `width - chunk` dead candidates more
   sizes = tuple(int(np.prod(s)) for s in shapes)
   ik = isinstance(source, IkCandidates)
 
@@ -196,10 +201,11 @@ def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, so
     def make_body(mx, specs, key, grids, targets):
       def body(carry, c):
         states, bindings = carry
-        qs = sample_configurations(key, c * chunk, chunk, chains, specs, dtype)
-        item = c * chunk + jnp.arange(chunk)
+        qs = sample_configurations(key, c * chunk, width, chains, specs, dtype)
+        item = c * chunk + jnp.arange(width)
+        own = jnp.arange(width) < chunk  # the padding (next chunk's first items) is dead here
         if ik:
-          live = item < source.evaluated
+          live = own & (item < source.evaluated)
           ti = jnp.minimum(item // source.seeds, source.targets - 1)
           goals = [t[ti] for t, _ in targets]
 
@@ -214,7 +220,7 @@ def states_program(frame: HandFrame, chains: tuple[FingerChain, ...], shapes, so
             return out
           qs = jax.lax.fori_loop(0, source.iterations, step, qs)
         else:
-          live = item < source.count
+          live = own & (item < source.count)
         kins = kinematics_batch(mx, frame, chains, qs, gravity=gravity,
                                 finite_tangents=finite_tangents)
         new, new_bindings = [], []

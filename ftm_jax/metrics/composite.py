@@ -11,6 +11,7 @@ from typing import NamedTuple
 import chex
 import jax.numpy as jnp
 
+from ftm_jax.geometry import linalg
 from ftm_jax.metrics import force, front, joint_limits
 from ftm_jax.metrics.spec import FingerSpec
 
@@ -100,7 +101,8 @@ def assess_batch(spec: FingerSpec, jac, mass, q, *, bias=None, model: str = "pro
 
   Same values as ``jax.vmap(assess)``, but the batch is moved to the innermost axis so that the
   exact zonotope arithmetic vectorises over configurations (see :mod:`ftm_jax.geometry.linalg`);
-  this is the form the map builder uses.
+  this is the form the map builder uses. A B whose rows would be 4 KiB apart is computed padded
+  (:func:`ftm_jax.geometry.linalg.unaliased`).
 
   Args:
     spec: the finger's :class:`FingerSpec`.
@@ -119,6 +121,8 @@ def assess_batch(spec: FingerSpec, jac, mass, q, *, bias=None, model: str = "pro
   chex.assert_shape(jac, (None, 3, k))
   chex.assert_shape(mass, (None, k, k))
   chex.assert_shape(q, (None, spec.num_joints))
-  move = lambda x: None if x is None else jnp.moveaxis(x, 0, -1)
+  b = jac.shape[0]
+  width = linalg.unaliased(b)  # a batch with 4 KiB-aligned rows is computed padded
+  move = lambda x: None if x is None else linalg.pad_trailing(jnp.moveaxis(x, 0, -1), width)
   a = _assess_trailing(spec, move(jac), move(mass), move(q), move(bias), model, move(coupling))
-  return Assessment(*(jnp.moveaxis(x, -1, 0) for x in a))
+  return Assessment(*(jnp.moveaxis(x[..., :b], -1, 0) for x in a))

@@ -60,3 +60,22 @@ def test_generalized_cross_is_orthogonal_and_has_volume_norm():
     np.testing.assert_allclose(n @ v, 0.0, atol=1e-5)
     vol = np.sqrt(np.linalg.det(v.T @ v))  # (d-1)-volume of the parallelotope
     np.testing.assert_allclose(np.linalg.norm(n), vol, rtol=1e-4)
+
+
+@pytest.mark.parametrize("n, expected", [(16384, 16400), (1024, 1040), (512, 528), (16000, 16000),
+                                         (1000, 1000), (256, 256), (1, 1)])
+def test_unaliased_pads_only_batches_with_4kib_rows(n, expected):
+  """n is padded by one cache line exactly where n float64 (hence also n float32 at every second
+  row) are a multiple of 4096 bytes; the padded size has no such rows."""
+  got = linalg.unaliased(n)
+  assert got == expected
+  assert (got * 8) % 4096 != 0
+
+
+def test_pad_trailing_keeps_the_batch_and_fills_with_its_first_entry():
+  x = jnp.arange(2 * 3 * 5, dtype=jnp.float32).reshape(2, 3, 5)
+  y = np.asarray(linalg.pad_trailing(x, 8))
+  assert y.shape == (2, 3, 8)
+  np.testing.assert_array_equal(y[..., :5], np.asarray(x))
+  np.testing.assert_array_equal(y[..., 5:], np.repeat(np.asarray(x)[..., :1], 3, axis=-1))
+  assert linalg.pad_trailing(x, 5) is x

@@ -312,6 +312,25 @@ def test_different_key_gives_a_different_map(shadow, index_map, index_grid, smal
   np.testing.assert_allclose(other.ftm.max(), index_map.ftm.max(), rtol=0.15)
 
 
+def test_a_padded_chunk_gives_the_map_of_an_unpadded_one(shadow, index_grid):
+  """A chunk of 1024 is computed 1040 wide (linalg.unaliased: its rows would be 4 KiB apart), the
+  16 extra candidates dead; chunks of 1000 are not padded. The same 5000 candidates (the first of
+  the R_d stream) so give the same counts, R_max and winners, and the metrics to float32 rounding
+  (the two programs round differently)."""
+  kw = dict(voxel_size=0.004, candidates=5000, key=jax.random.key(2), grids={"index": index_grid},
+            prune=False)
+  a = build_map(shadow, "index", chunk_size=1024, **kw)
+  b = build_map(shadow, "index", chunk_size=1000, **kw)
+  np.testing.assert_array_equal(a.counts, b.counts)
+  assert a.counts.sum() + a.metadata["outside_grid"] == 5000
+  np.testing.assert_array_equal(a.reachable, b.reachable)
+  np.testing.assert_array_equal(a.q, b.q)
+  np.testing.assert_allclose(a.r_max, b.r_max, rtol=1e-5)
+  for f in ("fi", "radius", "jli", "ftm"):
+    np.testing.assert_allclose(getattr(a, f), getattr(b, f), rtol=1e-4, atol=1e-6, err_msg=f)
+  assert a.metadata["evaluated_in_full"] == 5 * 1024 and b.metadata["evaluated_in_full"] == 5000
+
+
 # --- the ik method --------------------------------------------------------------------------------
 
 def _dilate(mask):
