@@ -525,8 +525,11 @@ def ray_upper_bounds(h: HalfSpaces, directions: jnp.ndarray, *, slack=0.0,
   over them, ``+inf`` where none applies. An upper bound of :func:`ray_lengths` of any
   H-representation of P (0 where the ray misses P).
 
-  The directions are taken one at a time in a ``lax.fori_loop``: in one fused loop nest XLA:CPU
-  recomputes the offsets (a sum over the generators) for every direction, several times slower.
+  The half-spaces are materialised first (an ``optimization_barrier``) and the minimum is a chain of
+  elementwise ``minimum`` over the K rows, each row's ratios taken for every direction at once: XLA:CPU
+  otherwise recomputes the offsets (a sum over the generators) for every direction. The same values
+  as a ``min`` over the rows, bit for bit, in a fraction of the time of a ``lax.fori_loop`` over the
+  directions (the earlier form; the map's bounds stage, ``benchmarks/bench_profile.py``).
 
   Args:
     h: unit-normal half-spaces containing the polytope (e.g. :func:`pair_facets`), K rows.
@@ -544,18 +547,15 @@ def ray_upper_bounds(h: HalfSpaces, directions: jnp.ndarray, *, slack=0.0,
   off = linalg.pad_batch(h.offsets, 1, nb) + slack  # (K, *batch)
   batch = jnp.broadcast_shapes(off.shape[1:], dirs.shape[2:])
   inf = jnp.asarray(jnp.inf, off.dtype)
-
-  def one(i, out):
-    d = jax.lax.dynamic_index_in_dim(dirs, i, 0, keepdims=False)  # (d, *batch)
-    ad = linalg.sum_leading(jnp.stack([d[c][None] * normals[:, c]
-                                       for c in range(normals.shape[1])]))  # (K, *batch)
-    dlen = jnp.sqrt(linalg.sum_leading(d * d))[None]
-    use = valid & (ad >= min_cosine * dlen) & (dlen > 0)
-    z = jnp.min(jnp.where(use, off / jnp.where(use, ad, 1.0), inf), axis=0)
-    z = jnp.where(jnp.isfinite(z), jnp.maximum(z, 0.0), inf)
-    return jax.lax.dynamic_update_index_in_dim(out, jnp.broadcast_to(z, batch), i, 0)
-
-  return jax.lax.fori_loop(0, dirs.shape[0], one, jnp.zeros((dirs.shape[0],) + batch, off.dtype))
+  normals, off, valid = jax.lax.optimization_barrier((normals, off, valid))
+  dlen = jnp.sqrt(linalg.sum_leading(jnp.moveaxis(dirs * dirs, 1, 0)))  # (r, *batch)
+  z = jnp.full((dirs.shape[0],) + batch, inf, off.dtype)
+  for k in range(off.shape[0]):
+    ad = linalg.sum_leading(jnp.stack([dirs[:, c] * normals[k, c][None]
+                                       for c in range(normals.shape[1])]))  # (r, *batch)
+    use = valid[k][None] & (ad >= min_cosine * dlen) & (dlen > 0)
+    z = jnp.minimum(z, jnp.where(use, off[k][None] / jnp.where(use, ad, 1.0), inf))
+  return jnp.where(jnp.isfinite(z), jnp.maximum(z, 0.0), inf)
 
 
 def contains_origin(h: HalfSpaces) -> jnp.ndarray:
