@@ -56,11 +56,11 @@ def unaliased(n: int) -> int:
 
   The rows of a (k, n) array are ``n * itemsize`` bytes apart. Where that is a multiple of 4 KiB
   (n a multiple of 1024 in float32, of 512 in float64) the dozens of rows an unrolled loop reads
-  at once fall into the same L1 cache sets and evict one another. On the 2-core AMD EPYC used
-  here, ``thin_qr`` of a (3, 5, n) J took 31.4 ms at n = 16384 and 4.2 ms at n = 16000, and a
-  whole-hand map of 2^20 candidates 24 s in chunks of 16384 and 10 s in chunks of 16320. The
-  padded entries are computed and dropped (:func:`pad_trailing`); a few more configurations cost
-  less than the conflicts.
+  at once fall into the same L1 cache sets and evict one another: on a 2-core AMD EPYC the thumb's
+  metrics took 2.4x as long per configuration at n = 16384 as at 16400
+  (``benchmarks/results/profile-cpu-f32.json``, ``unpadded_cost_per_config_ratio``). The padded
+  entries are computed and dropped (:func:`pad_trailing`); a few more configurations cost less than
+  the conflicts.
   """
   n = int(n)
   return n + ALIAS_PAD if n > 0 and (n * 8) % ALIAS_BYTES == 0 else n

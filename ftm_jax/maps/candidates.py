@@ -8,8 +8,8 @@ evaluated together: one MJX pass over a whole-hand configuration gives a candida
 Candidates are processed in chunks inside a ``lax.scan`` (optionally sharded over devices), so peak
 memory is set by the chunk size, not by the number of candidates. A chunk whose size would put the
 rows of its trailing-batch arrays 4 KiB apart (a power of two such as 2^14) is computed with 16
-dead candidates more (:func:`ftm_jax.geometry.linalg.unaliased`), which made the CPU map 2.3x
-faster on the AMD host.
+dead candidates more (:func:`ftm_jax.geometry.linalg.unaliased`; the README's Performance section
+has the figures).
 
 Static (the program's shape): the hand's chains and frame, the grid shapes, the candidate source and
 its chunking, the force model, gravity. Traced (arguments): the MJX model, the finger specs, the key,
