@@ -368,11 +368,9 @@ def _chunked(flat, size, chunk, iterations, tol):
   an iteration then stays in cache (the loop body is memory-bound; whole-batch iterations over
   ~1e5 programs were measured 3-5x slower per program on CPU)."""
   nc = -(-size // chunk)
-  pad = nc * chunk - size
 
   def prep(v):
-    if pad:  # pad with copies of the first program (finite, feasible or not: discarded)
-      v = jnp.concatenate([v, jnp.broadcast_to(v[..., :1], v.shape[:-1] + (pad,))], axis=-1)
+    v = linalg.pad_trailing(v, nc * chunk)  # copies of the first program (finite; discarded)
     return jnp.moveaxis(v.reshape(v.shape[:-1] + (nc, chunk)), -2, 0)
 
   out = jax.lax.map(lambda args: _solve_flat(*args, iterations, tol), tuple(prep(v) for v in flat))
