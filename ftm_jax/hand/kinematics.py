@@ -223,18 +223,21 @@ def _frames(mx, poses: rigid.Poses) -> tendons.Frames:
 
 
 def _tendon_terms(mx, frames, qpos, need, dofs, springs: bool):
-  """``moments(dofs)`` -> ``ten_J[:, dofs]`` (ntendon, len(dofs)) and ``passive(dofs)`` ->
-  ``qfrc_passive[dofs]`` at zero velocity, from :func:`ftm_jax.hand.tendons.tendon_state` of the
-  :func:`tendon_selection` ``need`` on ``dofs`` (the tendon springs: the chains' ``springs``;
-  ``passive`` None without ``springs``)."""
+  """``moments(dofs)`` -> the rows ``ten_J[t, dofs]`` of the tendons t in ``need`` (a mapping
+  from tendon id) and ``passive(dofs)`` -> ``qfrc_passive[dofs]`` at zero velocity, from
+  :func:`ftm_jax.hand.tendons.tendon_state` of the :func:`tendon_selection` ``need`` on ``dofs``
+  (the tendon springs: the chains' ``springs``; ``passive`` None without ``springs``)."""
   state = tendons.tendon_state(mx, frames, qpos, need, dofs)
-  full = jnp.zeros((mx.ntendon, len(dofs)), state.moment.dtype)
-  if need:
-    full = full.at[np.asarray(need, int)].set(state.moment)
   torque = tendons.spring_torque(mx, qpos, state, need, dofs) if springs else None
   col = {int(i): c for c, i in enumerate(dofs)}
-  pick = lambda dof: np.asarray([col[int(i)] for i in dof])
-  return (lambda dof: full[:, pick(dof)]), (lambda dof: torque[pick(dof)])
+
+  def pick(x, dof):  # columns of x's last axis: a slice where they are consecutive
+    c = [col[int(i)] for i in dof]
+    if c == list(range(c[0], c[0] + len(c))):
+      return x[..., c[0]:c[0] + len(c)]
+    return x[..., np.asarray(c)]
+  return ((lambda dof: {t: pick(state.moment[k], dof) for k, t in enumerate(need)}),
+          (lambda dof: pick(torque, dof)))
 
 
 def _mjx_tendon_terms(mx, d, springs: bool):
@@ -255,8 +258,9 @@ def ten_jacobian(d):
 
 def input_moments(chain: FingerChain, ten_j, dtype):
   """The coupling matrix ``C(q)`` (m, n) of a chain's inputs from the tendon Jacobian restricted to
-  its dofs, ten_j (ntendon, m): ``-gear ten_J^T`` per tendon, ``gear e_j`` per joint actuator."""
-  m = ten_j.shape[1]
+  its dofs, ten_j (ntendon, m), or a mapping from the inputs' tendon ids to those rows:
+  ``-gear ten_J^T`` per tendon, ``gear e_j`` per joint actuator."""
+  m = len(chain.dof_adr)
   cols = []
   for inp in chain.inputs:
     if inp.kind == "tendon":

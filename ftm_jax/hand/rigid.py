@@ -38,6 +38,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from ftm_jax.hand import vec3
+
 SLIDE, HINGE = 2, 3  # mjJNTSLIDE, mjJNTHINGE
 _GRAVITY_BIT = 128  # mjDSBL_GRAVITY
 
@@ -118,41 +120,7 @@ def supported(mx, chains, extra=()) -> str | None:
 
 
 # Poses are (3,) and (3, 3) array ops; the dynamics take their entries as 3-tuples and rows of
-# scalars, and only the outputs are stacked, by one concatenate (vmapped, every operation is then
-# elementwise over the batch; nested stacks of such expressions are far slower on XLA:CPU).
-
-
-def _vec(x):
-  return (x[0], x[1], x[2])
-
-
-def _add(a, b):
-  return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
-
-
-def _sub(a, b):
-  return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def _scale(s, a):
-  return (s * a[0], s * a[1], s * a[2])
-
-
-def _cross(a, b):
-  return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _dot(a, b):
-  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _matvec(m, v):
-  return (_dot(m[0], v), _dot(m[1], v), _dot(m[2], v))
-
-
-def _matmul(a, b):
-  cols = ((b[0][0], b[1][0], b[2][0]), (b[0][1], b[1][1], b[2][1]), (b[0][2], b[1][2], b[2][2]))
-  return tuple((_dot(r, cols[0]), _dot(r, cols[1]), _dot(r, cols[2])) for r in a)
+# scalars (:mod:`ftm_jax.hand.vec3`), and only the outputs are stacked, by one concatenate.
 
 
 def quat_mats(q):
@@ -162,11 +130,6 @@ def quat_mats(q):
       jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
       jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
       jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
-
-
-def _rows(m):
-  """A (3, 3) array as rows of scalars."""
-  return tuple(_vec(m[i]) for i in range(3))
 
 
 class _Joints(NamedTuple):
@@ -256,27 +219,27 @@ class _Dof(NamedTuple):
 
 
 def _split(mx, poses: Poses):
-  """:class:`Poses` as 3-tuples and rows of scalars (see the note above :func:`_vec`)."""
+  """:class:`Poses` as 3-tuples and rows of scalars (see :mod:`ftm_jax.hand.vec3`)."""
   hinge = lambda d: int(mx.jnt_type[int(mx.dof_jntid[d])]) == HINGE
-  dofs = {d: _Dof(_vec(a), _vec(poses.anchor[d]), hinge(d)) for d, a in poses.axis.items()}
-  return ({b: _vec(v) for b, v in poses.xpos.items()},
-          {b: _rows(v) for b, v in poses.xmat.items()}, dofs)
+  dofs = {d: _Dof(vec3.vec(a), vec3.vec(poses.anchor[d]), hinge(d)) for d, a in poses.axis.items()}
+  return ({b: vec3.vec(v) for b, v in poses.xpos.items()},
+          {b: vec3.rows(v) for b, v in poses.xmat.items()}, dofs)
 
 
 def _motion(dof: _Dof, point):
   """A dof's ``(w, v)``: angular velocity and the velocity of ``point`` per unit dof speed; None
   for a zero part (w of a slide; v of a hinge at its own anchor, ``point=None``)."""
   if dof.hinge:
-    return dof.axis, None if point is None else _cross(dof.axis, _sub(point, dof.anchor))
+    return dof.axis, None if point is None else vec3.cross(dof.axis, vec3.sub(point, dof.anchor))
   return None, dof.axis
 
 
 def _body_inertia(mx, b: int, xpos, xmat, iquat):
   """Body b's mass, centre of mass and rotational inertia about it in world (6 entries xx, yy,
   zz, xy, xz, yz)."""
-  com = _add(xpos[b], _matvec(xmat[b], _vec(mx.body_ipos[b])))
-  rot = _matmul(xmat[b], _rows(iquat[b]))
-  d = _vec(mx.body_inertia[b])
+  com = vec3.add(xpos[b], vec3.matvec(xmat[b], vec3.vec(mx.body_ipos[b])))
+  rot = vec3.matmul(xmat[b], vec3.rows(iquat[b]))
+  d = vec3.vec(mx.body_inertia[b])
   e = lambda i, j: rot[i][0] * d[0] * rot[j][0] + rot[i][1] * d[1] * rot[j][1] + (
       rot[i][2] * d[2] * rot[j][2])
   return mx.body_mass[b], com, (e(0, 0), e(1, 1), e(2, 2), e(0, 1), e(0, 2), e(1, 2))
@@ -288,10 +251,10 @@ def _composite(members, inertias, o):
   total, h, k = 0.0, (0.0, 0.0, 0.0), (0.0,) * 6
   for b in members:
     m, com, inertia = inertias[b]
-    r = _sub(com, o)
+    r = vec3.sub(com, o)
     x, y, z = m * r[0], m * r[1], m * r[2]
     total = total + m
-    h = _add(h, (x, y, z))
+    h = vec3.add(h, (x, y, z))
     shift = (y * r[1] + z * r[2], x * r[0] + z * r[2], x * r[0] + y * r[1],
              -x * r[1], -x * r[2], -y * r[2])
     k = tuple(a + i + c for a, i, c in zip(k, inertia, shift))
@@ -308,13 +271,13 @@ def _inertia_term(total, h, k, wi, vi, wj, vj):
   """``M_s vi.vj + vi.(wj x h) + vj.(wi x h) + wi^T K wj``, None standing for a zero vector."""
   out = 0.0
   if vi is not None and vj is not None:
-    out = out + total * _dot(vi, vj)
+    out = out + total * vec3.dot(vi, vj)
   if wj is not None and vi is not None:
-    out = out + _dot(vi, _cross(wj, h))
+    out = out + vec3.dot(vi, vec3.cross(wj, h))
   if wi is not None and vj is not None:
-    out = out + _dot(vj, _cross(wi, h))
+    out = out + vec3.dot(vj, vec3.cross(wi, h))
   if wi is not None and wj is not None:
-    out = out + _dot(wi, _sym_matvec(k, wj))
+    out = out + vec3.dot(wi, _sym_matvec(k, wj))
   return out
 
 
@@ -338,7 +301,7 @@ def chain_terms(mx, chains, poses: Poses, *, mass: bool = True, gravity: bool = 
   full = lambda x: jnp.asarray(x, dt)[None]
   parts, sizes = [], []
   for f in chains:
-    tip = _add(xpos[f.tip_body], _matvec(xmat[f.tip_body], f.tip_offset))
+    tip = vec3.add(xpos[f.tip_body], vec3.matvec(xmat[f.tip_body], f.tip_offset))
     path = set(ancestors(parent, f.tip_body))
     jac = [_motion(dofs[d], tip)[1] if b in path else (0.0,) * 3
            for d, b in zip(f.dof_adr, _dof_bodies(mx, f.dof_adr))]
@@ -351,7 +314,7 @@ def chain_terms(mx, chains, poses: Poses, *, mass: bool = True, gravity: bool = 
     rows += [] if grav is None else list(grav)
     parts += rows
     sizes.append(len(rows))
-  # one concatenate of every output entry (see the note above _vec)
+  # one concatenate of every output entry (see ftm_jax.hand.vec3)
   flat = jnp.concatenate([full(x) for x in parts])
   out, at = [], 0
   for f, n in zip(chains, sizes):
@@ -405,10 +368,10 @@ def _chain_dynamics(mx, f, xpos, xmat, iquat, dofs, parent, mass: bool, gravity:
   grav = None
   if gravity:
     on = (int(mx.opt.disableflags) & _GRAVITY_BIT) == 0
-    g = _scale(1.0 if on else 0.0, _vec(mx.opt.gravity))
+    g = vec3.scale(1.0 if on else 0.0, vec3.vec(mx.opt.gravity))
     grav = []
     for d in dof_list:
       total, h, _ = comp[d]
       w, v = _motion(dofs[d], None)
-      grav.append(-_dot(g, _scale(total, v) if w is None else _cross(w, h)))
+      grav.append(-vec3.dot(g, vec3.scale(total, v) if w is None else vec3.cross(w, h)))
   return mm, grav

@@ -17,7 +17,8 @@ chains' own from :mod:`ftm_jax.hand.rigid`):
   with ``u_s`` the unit vector along the segment, ``c`` a reference point of the point's tree (MJX:
   its subtree centre of mass; any point gives the same value, ``cdof_i`` being the velocity of
   the motion at ``c``) and ``divisor_s`` the pulley divisor: MuJoCo's ``mj_tendon``, term by term (a segment with
-  both ends on one body has no moment), summed by static 0/1 matrices.
+  both ends on one body has no moment), summed per (body, tendon) and then per dof, on 3-tuples
+  of scalars (:mod:`ftm_jax.hand.vec3`).
 
 Fixed tendons: ``L = sum_j coef_j q_j``, ``ten_J`` the coefficients. Springs at zero velocity
 (``mj_passive`` without dampers): tendon ``f = k (L_lo - L)`` below the spring's lower length,
@@ -41,7 +42,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from ftm_jax.hand import rigid, wrapping
+from ftm_jax.hand import rigid, vec3, wrapping
 
 _JOINT, _PULLEY, _SITE, _SPHERE, _CYLINDER = 1, 2, 3, 4, 5
 _HINGE_SLIDE = (rigid.SLIDE, rigid.HINGE)
@@ -208,7 +209,10 @@ def tendon_state(mx, frames: Frames, qpos, tendons, dofs) -> TendonState:
   coordinates; lengths are frame-independent, and only segments between two bodies (which alone
   have a moment) are placed in the world. Every point is computed from its own body's pose and the
   points are stacked (no gathers from batched arrays: vmapped, those cost several times the
-  arithmetic on XLA:CPU); static metadata is reordered instead of results.
+  arithmetic on XLA:CPU); static metadata is reordered instead of results. The wraps of a kind
+  are solved together on stacked points (one program per kind: per wrap, the program and its
+  compile time would grow with the wraps); the moments are summed on 3-tuples of scalars
+  (:mod:`ftm_jax.hand.vec3`) and packed by one concatenate.
 
   Args:
     mx: MJX model.
@@ -238,16 +242,15 @@ def tendon_state(mx, frames: Frames, qpos, tendons, dofs) -> TendonState:
     return placed[s]
 
   lengths = []  # (rows, values) to add
-  ends = []     # moment segments: (p0s, body0, p1s, body1, rows, divisors, active)
+  ends = []     # moment segments: (p, q, body of p, body of q, row, 1 / divisor, active or None)
   if len(paths.pairs):
     a, b = paths.pairs[:, 0], paths.pairs[:, 1]
     pa, pb = [world(s) for s in a], [world(s) for s in b]
     lengths.append((paths.pair_row, jnp.linalg.norm(jnp.stack(pb) - jnp.stack(pa), axis=-1)
                     / paths.pair_div))
-    mv = np.flatnonzero(site_body[a] != site_body[b])
-    if mv.size:
-      ends.append(([pa[i] for i in mv], site_body[a][mv], [pb[i] for i in mv], site_body[b][mv],
-                   paths.pair_row[mv], paths.pair_div[mv], [True] * mv.size))
+    for i in np.flatnonzero(site_body[a] != site_body[b]):
+      ends.append((vec3.vec(pa[i]), vec3.vec(pb[i]), int(site_body[a[i]]), int(site_body[b[i]]),
+                   int(paths.pair_row[i]), 1.0 / float(paths.pair_div[i]), None))
   if len(paths.wraps):
     has_side = paths.wraps[:, 3] >= 0
     side_all = np.where(has_side, paths.wraps[:, 3], paths.wraps[:, 0])  # no side site: unused
@@ -302,67 +305,69 @@ def tendon_state(mx, frames: Frames, qpos, tendons, dofs) -> TendonState:
         (b0 != b1, lambda k: world(w[k, 0]), b0, lambda k: world(w[k, 2]), b1, lambda k: ~wrapped[k]),
         (b0 != gb, lambda k: world(w[k, 0]), b0, lambda k: on_geom(t0, k), gb, lambda k: wrapped[k]),
         (gb != b1, lambda k: on_geom(t1, k), gb, lambda k: world(w[k, 2]), b1, lambda k: wrapped[k])):
-      k = np.flatnonzero(mv)
-      if k.size:
-        ends.append(([p(i) for i in k], bp[k], [q(i) for i in k], bq[k], row[k], div[k],
-                     [active(i) for i in k]))
+      for i in np.flatnonzero(mv):
+        ends.append((vec3.vec(p(i)), vec3.vec(q(i)), int(bp[i]), int(bq[i]), int(row[i]),
+                     1.0 / float(div[i]), active(i)))
+  entries = _moments(mx, frames, dofs, n_rows, ends)
   length = jnp.zeros((n_rows,), dtype)
   for rows_, values in lengths:
     scatter = np.zeros((n_rows, len(rows_)))
     scatter[rows_, np.arange(len(rows_))] = 1.0
     length = length + jnp.asarray(scatter, dtype) @ values.astype(dtype)
-  moment = jnp.zeros((n_rows, len(dofs)), dtype)
-  if ends:
-    a = jnp.stack([x for e in ends for x in e[0]]).astype(dtype)
-    b = jnp.stack([x for e in ends for x in e[2]]).astype(dtype)
-    on = jnp.stack([jnp.asarray(x) for e in ends for x in e[6]])
-    ba, bb, row_, div_ = (np.concatenate([e[i] for e in ends]) for i in (1, 3, 4, 5))
-    dif = b - a
-    seg_len = jnp.linalg.norm(dif, axis=-1)
-    small = seg_len < _MINVAL
-    unit = jnp.where(small[:, None], jnp.asarray([1.0, 0.0, 0.0], dtype),
-                     dif / jnp.where(small, 1.0, seg_len)[:, None])
-    moment = _moments(mx, frames, dofs, n_rows, row_, div_, on, unit,
-                      ((b, bb, 1.0), (a, ba, -1.0)))
+  col = {int(i): c for c, i in enumerate(dofs)}
   for r, qadr, dadr, coef in paths.fixed:
     length = length.at[r].add(coef * qpos[qadr])
-    col = np.flatnonzero(dofs == dadr)
-    if col.size:
-      moment = moment.at[r, int(col[0])].set(coef)
+    if dadr in col:
+      entries[r, col[dadr]] = coef
+  moment = vec3.pack([entries.get((r, c), 0.0) for r in range(n_rows) for c in range(len(dofs))],
+                     dtype).reshape(n_rows, len(dofs))
   return TendonState(length, moment)
 
 
-def _moments(mx, frames, dofs, n_rows, row, div, on, unit, ends):
-  """``ten_J[:, dofs]`` of straight segments between two bodies: each end contributes
-  ``+-[(p - c) x u, u] / div`` (its 6-vector) where ``on``; the moment of dof i on tendon r is
-  ``cdof_i`` against the sum of row r's 6-vectors on the bodies dof i moves (its body's subtree).
+def _moments(mx, frames, dofs, n_rows, ends) -> dict:
+  """``ten_J[:, dofs]`` of straight segments between two bodies, as a dict ``(row, column) ->
+  scalar`` of the entries that are not structurally 0.
 
-  Static 0/1 matrices do the sums: ends -> (body, row) cells -> (row, dof) pairs that have any."""
-  dtype = unit.dtype
-  scale = jnp.where(on, 1.0, 0.0).astype(dtype) / jnp.asarray(div, dtype)
-  e = jnp.concatenate([
-      jnp.concatenate([jnp.cross(p - jnp.stack([frames.ref[int(x)] for x in body]), unit), unit],
-                      axis=-1) * (sign * scale)[:, None] for p, body, sign in ends])  # (K, 6)
-  body = np.concatenate([b for _, b, _ in ends])
-  rows = np.concatenate([row for _ in ends])
-  cells = sorted({(int(b), int(r)) for b, r in zip(body, rows)})
-  cell = {c: j for j, c in enumerate(cells)}
-  to_cell = np.zeros((len(cells), len(body)))
-  to_cell[[cell[(int(b), int(r))] for b, r in zip(body, rows)], np.arange(len(body))] = 1.0
-  moves = np.stack([_ancestor_dofs(mx, b, dofs) for b, _ in cells])  # (C, D)
-  pairs = [(r, i) for r in range(n_rows) for i in range(len(dofs))
-           if any(moves[j, i] and cells[j][1] == r for j in range(len(cells)))]
-  if not pairs:
-    return jnp.zeros((n_rows, len(dofs)), dtype)
-  to_pair = np.zeros((len(pairs), len(cells)))
-  for p, (r, i) in enumerate(pairs):
-    for j, (_, rc) in enumerate(cells):
-      to_pair[p, j] = float(rc == r and moves[j, i])
-  v = jnp.asarray(to_pair @ to_cell, dtype) @ e  # (P, 6): each pair's summed 6-vector
-  vals = jnp.sum(v * jnp.stack([frames.cdof[int(dofs[i])] for _, i in pairs]).astype(dtype), axis=-1)
-  place = np.zeros((n_rows * len(dofs), len(pairs)))
-  place[[r * len(dofs) + i for r, i in pairs], np.arange(len(pairs))] = 1.0
-  return (jnp.asarray(place, dtype) @ vals).reshape(n_rows, len(dofs))
+  A segment p -> q of unit direction ``u`` contributes at its end q the 6-vector
+  ``[(q - c) x u, u] / div`` and at p its negative (``c`` its body's tree reference point), where
+  it is ``active``; the moment of dof i on tendon r is ``cdof_i`` against the sum of row r's
+  6-vectors on the bodies dof i moves (its body and its descendants).
+
+  Args:
+    mx: MJX model.
+    frames: :class:`Frames`.
+    dofs: (D,) the dof ids of the columns.
+    n_rows: the number of rows.
+    ends: ``(p, q, body of p, body of q, row, 1 / divisor, active or None)`` per segment.
+  """
+  cells = {}  # (body, row) -> summed 6-vector of its ends
+
+  def put(body, row, w, v):
+    if (body, row) in cells:
+      w0, v0 = cells[body, row]
+      w, v = vec3.add(w0, w), vec3.add(v0, v)
+    cells[body, row] = (w, v)
+  for p, q, bp, bq, row, inv, active in ends:
+    dif = vec3.sub(q, p)
+    n = vec3.norm(dif)
+    small = n < _MINVAL
+    u = vec3.where(small, (1.0, 0.0, 0.0), vec3.scale(1.0 / jnp.where(small, 1.0, n), dif))
+    s = inv if active is None else jnp.where(active, inv, 0.0)
+    u = vec3.scale(s, u)
+    for x, body, sign in ((q, bq, 1.0), (p, bp, -1.0)):
+      w = vec3.cross(vec3.sub(x, vec3.vec(frames.ref[body])), u)
+      put(body, row, vec3.scale(sign, w), vec3.scale(sign, u))
+  moves = {c: _ancestor_dofs(mx, c[0], dofs) for c in cells}
+  cdof = {}
+  out = {}
+  for (body, row), (w, v) in cells.items():
+    for i in np.flatnonzero(moves[body, row]):
+      d = int(dofs[i])
+      if d not in cdof:
+        cdof[d] = (vec3.vec(frames.cdof[d][:3]), vec3.vec(frames.cdof[d][3:]))
+      term = vec3.dot(cdof[d][0], w) + vec3.dot(cdof[d][1], v)
+      out[row, int(i)] = out[row, int(i)] + term if (row, int(i)) in out else term
+  return out
 
 
 def spring_torque(mx, qpos, state: TendonState, tendons, dofs):

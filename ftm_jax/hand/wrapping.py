@@ -13,8 +13,9 @@ else the shorter whose straight parts do not cross (its arc the angle from t0 to
 degenerate, the segment clears the circle (with a side site: and winds like the polyline), or the
 chosen path crosses itself.
 
-Elementwise over a leading axis of wraps, with no dynamic indexing (the form XLA vectorises on the
-CPU); equal to MuJoCo's C API and ``mjx``'s ``wrap`` (``tests/hand/test_wrapping.py``).
+Elementwise, on points given as 3-tuples of scalars (:func:`wrap_point`) or as arrays with a leading
+axis of wraps (:func:`wrap_local`), with no dynamic indexing (the form XLA vectorises on the CPU);
+equal to MuJoCo's C API and ``mjx``'s ``wrap`` (``tests/hand/test_wrapping.py``).
 
 References:
   MuJoCo documentation, "Tendon wrapping" (``mju_wrap``, ``mju_wrapCircle``).
@@ -23,6 +24,8 @@ References:
 from __future__ import annotations
 
 import jax.numpy as jnp
+
+from ftm_jax.hand import vec3
 
 _MINVAL = 1e-15  # mjMINVAL
 
@@ -90,12 +93,69 @@ def circle(ax, ay, bx, by, sx, sy, has_side, r):
   return (jnp.where(bad, -1.0, wlen), jnp.where(bad, z, tax), jnp.where(bad, z, tay),
           jnp.where(bad, z, tbx), jnp.where(bad, z, tby))
 
-def wrap_local(p0, p1, side, r, has_side, sphere: bool):
-  """The tendon path from p0 to p1 around W spheres or cylinders, in each geom's own frame (centre
-  at the origin; a cylinder's axis is z).
+def wrap_point(p0, p1, side, r, has_side, sphere: bool):
+  """The tendon path from p0 to p1 around one sphere or cylinder, in the geom's own frame (centre
+  at the origin; a cylinder's axis is z). Points are 3-tuples of scalars
+  (:mod:`ftm_jax.hand.vec3`): elementwise over any shape they share, which is what a vmapped
+  caller wants (no stacks or strided components in the batch).
 
   Args:
-    p0, p1: (W, 3) the segment's ends.
+    p0, p1: the segment's ends.
+    side: the side site (ignored where not ``has_side``).
+    r: the radius.
+    has_side: bool, whether the wrap has a side site.
+    sphere: a sphere (True) or a cylinder (False), static.
+
+  Returns:
+    ``(length, t0, t1)``: the length of the wrapped part (-1: no wrap) and the tangent points
+    (3-tuples; 0 where no wrap).
+  """
+  near = (vec3.norm(p0) < _MINVAL) | (vec3.norm(p1) < _MINVAL)
+  if sphere:
+    def unit(v):
+      n = vec3.norm(v)
+      return vec3.scale(1.0 / jnp.where(n < _MINVAL, 1.0, n), v), n
+    a0, _ = unit(p0)
+    nrm, nn = unit(vec3.cross(p0, p1))
+    # ones with a 0 at a0's first largest entry (jnp.argmax's choice)
+    first = (a0[0] >= a0[1]) & (a0[0] >= a0[2])
+    second = ~first & (a0[1] >= a0[2])
+    alt = (jnp.where(first, 0.0, 1.0), jnp.where(second, 0.0, 1.0),
+           jnp.where(first | second, 1.0, 0.0))
+    alt, _ = unit(vec3.cross(a0, alt))
+    nrm = vec3.where(nn < _MINVAL, alt, nrm)
+    a1, _ = unit(vec3.cross(nrm, a0))
+    proj = lambda v: (vec3.dot(v, a0), vec3.dot(v, a1))
+  else:
+    proj = lambda v: (v[0], v[1])
+  (ax, ay), (bx, by), (sx, sy) = proj(p0), proj(p1), proj(side)
+  sn = jnp.sqrt(sx * sx + sy * sy)
+  tiny = sn < _MINVAL
+  sx = jnp.where(tiny, 1.0, sx / jnp.where(tiny, 1.0, sn)) * r
+  sy = jnp.where(tiny, 0.0, sy / jnp.where(tiny, 1.0, sn)) * r
+  wlen, tax, tay, tbx, tby = circle(ax, ay, bx, by, sx, sy, has_side, r)
+  bad = near | (wlen < 0)
+  if sphere:
+    t0 = vec3.add(vec3.scale(tax, a0), vec3.scale(tay, a1))
+    t1 = vec3.add(vec3.scale(tbx, a0), vec3.scale(tby, a1))
+  else:
+    l0 = jnp.sqrt((p0[0] - tax) ** 2 + (p0[1] - tay) ** 2)
+    l1 = jnp.sqrt((p1[0] - tbx) ** 2 + (p1[1] - tby) ** 2)
+    tot = l0 + wlen + l1
+    tot = tot + _MINVAL * (tot == 0)
+    z0 = p0[2] + (p1[2] - p0[2]) * l0 / tot
+    z1 = p0[2] + (p1[2] - p0[2]) * (l0 + wlen) / tot
+    wlen = jnp.sqrt(wlen * wlen + (z1 - z0) ** 2)
+    t0, t1 = (tax, tay, z0), (tbx, tby, z1)
+  zero = (0.0, 0.0, 0.0)
+  return jnp.where(bad, -1.0, wlen), vec3.where(bad, zero, t0), vec3.where(bad, zero, t1)
+
+
+def wrap_local(p0, p1, side, r, has_side, sphere: bool):
+  """:func:`wrap_point` of W wraps given as arrays.
+
+  Args:
+    p0, p1: (W, 3) the segments' ends, each in its geom's frame.
     side: (W, 3) side sites (ignored where not ``has_side``).
     r: (W,) radii.
     has_side: (W,) bool.
@@ -105,42 +165,9 @@ def wrap_local(p0, p1, side, r, has_side, sphere: bool):
     ``(length, t0, t1)``: (W,) length of the wrapped part (-1: no wrap), (W, 3) the tangent points
     (0 where no wrap).
   """
-  near = (jnp.linalg.norm(p0, axis=-1) < _MINVAL) | (jnp.linalg.norm(p1, axis=-1) < _MINVAL)
-  if sphere:
-    def unit(v):
-      n = jnp.linalg.norm(v, axis=-1, keepdims=True)
-      return v / jnp.where(n < _MINVAL, 1.0, n), n[..., 0]
-    a0, _ = unit(p0)
-    nrm, nn = unit(jnp.cross(p0, p1))
-    alt = jnp.where(jnp.arange(3) == jnp.argmax(a0, axis=-1, keepdims=True), 0.0, 1.0)
-    alt, _ = unit(jnp.cross(a0, alt))
-    nrm = jnp.where((nn < _MINVAL)[:, None], alt, nrm)
-    a1, _ = unit(jnp.cross(nrm, a0))
-    proj = lambda v: (jnp.sum(v * a0, -1), jnp.sum(v * a1, -1))
-  else:
-    proj = lambda v: (v[:, 0], v[:, 1])
-  (ax, ay), (bx, by), (sx, sy) = proj(p0), proj(p1), proj(side)
-  sn = jnp.sqrt(sx * sx + sy * sy)
-  tiny = sn < _MINVAL
-  sx = jnp.where(tiny, 1.0, sx / jnp.where(tiny, 1.0, sn)) * r
-  sy = jnp.where(tiny, 0.0, sy / jnp.where(tiny, 1.0, sn)) * r
-  wlen, tax, tay, tbx, tby = circle(ax, ay, bx, by, sx, sy, has_side, r)
-  bad = near | (wlen < 0)
-  if sphere:
-    t0 = a0 * tax[:, None] + a1 * tay[:, None]
-    t1 = a0 * tbx[:, None] + a1 * tby[:, None]
-  else:
-    l0 = jnp.sqrt((p0[:, 0] - tax) ** 2 + (p0[:, 1] - tay) ** 2)
-    l1 = jnp.sqrt((p1[:, 0] - tbx) ** 2 + (p1[:, 1] - tby) ** 2)
-    tot = l0 + wlen + l1
-    tot = tot + _MINVAL * (tot == 0)
-    z0 = p0[:, 2] + (p1[:, 2] - p0[:, 2]) * l0 / tot
-    z1 = p0[:, 2] + (p1[:, 2] - p0[:, 2]) * (l0 + wlen) / tot
-    wlen = jnp.sqrt(wlen * wlen + (z1 - z0) ** 2)
-    t0 = jnp.stack([tax, tay, z0], -1)
-    t1 = jnp.stack([tbx, tby, z1], -1)
-  return (jnp.where(bad, -1.0, wlen), jnp.where(bad[:, None], 0.0, t0),
-          jnp.where(bad[:, None], 0.0, t1))
+  cols = lambda v: (v[:, 0], v[:, 1], v[:, 2])
+  wlen, t0, t1 = wrap_point(cols(p0), cols(p1), cols(side), r, has_side, sphere)
+  return wlen, jnp.stack(t0, -1), jnp.stack(t1, -1)
 
 
 def wrap(x0, x1, gpos, gmat, r, side, has_side, sphere: bool):
