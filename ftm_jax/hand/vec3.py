@@ -76,5 +76,7 @@ def where(c, a, b):
 
 
 def pack(entries, dtype):
-  """Scalars as one (n,) array of ``dtype``, by one concatenate."""
+  """Scalars as one (n,) array of ``dtype``, by one concatenate ((0,) for none)."""
+  if not entries:
+    return jnp.zeros((0,), dtype)
   return jnp.concatenate([jnp.asarray(x, dtype)[None] for x in entries])

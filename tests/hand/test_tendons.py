@@ -13,6 +13,8 @@ Oracles:
   one.
 * MJX's ``tendon`` + ``passive`` path, which ``kinematics`` falls back on where ``supported`` fails:
   both paths give the same fingers' C(q) and springs.
+* MuJoCo's C API ``qfrc_passive`` of a two-hinge model with joint springs and no tendon: the spring
+  torque of an empty tendon selection.
 Invariants: a sphere wrap whose plane is the cylinder's cross-section equals the cylinder wrap; a
 wrapped path is never shorter than the straight segment; rows and columns of a selection equal the
 full result's; ``touching`` holds every tendon with a moment on the dofs.
@@ -264,3 +266,43 @@ def test_pulleys_spheres_fixed_tendons_and_springs_equal_c_api(x64):
     mujoco.mj_forward(m, d)
     wraps.append(int(d.ten_wrapnum[0]) > 2)
   assert 0 < sum(wraps) < len(wraps)
+
+
+_SPRUNG = """
+<mujoco>
+  <worldbody>
+    <body name="a">
+      <joint name="j0" type="hinge" axis="0 0 1" stiffness="2.5" springref="0.3"/>
+      <geom type="capsule" size="0.01" fromto="0 0 0 0.05 0 0" mass="0.1"/>
+      <body name="b" pos="0.05 0 0">
+        <joint name="j1" type="hinge" axis="0 1 0" stiffness="0.7" springref="-0.2"/>
+        <geom type="capsule" size="0.01" fromto="0 0 0 0.04 0 0" mass="0.05"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_no_tendons_gives_empty_state_and_the_joint_springs(dtype):
+  """A finger with joint springs and no tendon (``tendon_state`` of no tendons): empty lengths and
+  moments, and the spring torque is MuJoCo's ``qfrc_passive`` (joint springs only, C API)."""
+  m = mujoco.MjModel.from_xml_string(_SPRUNG)
+  d = mujoco.MjData(m)
+  rng = np.random.default_rng(3)
+  with jax.enable_x64(dtype == "float64"):
+    mx = kinematics.mjx_import.mjx().put_model(m)
+    for q in rng.uniform(-1.0, 1.0, (5, 2)).astype(dtype).astype(np.float64):
+      d.qpos[:] = q
+      d.qvel[:] = 0.0
+      mujoco.mj_forward(m, d)
+      qj = jnp.asarray(q, dtype)
+      frames = tendons.Frames({}, {}, {}, {})  # no tendon reads a pose
+      st = tendons.tendon_state(mx, frames, qj, (), np.arange(2))
+      assert st.length.shape == (0,) and st.moment.shape == (0, 2)
+      assert st.length.dtype == qj.dtype
+      torque = tendons.spring_torque(mx, qj, st, (), np.arange(2))
+      tol = 1e-12 if dtype == "float64" else 1e-6
+      np.testing.assert_allclose(np.asarray(torque, np.float64), d.qfrc_passive, rtol=tol,
+                                 atol=tol)
