@@ -15,7 +15,7 @@ chosen path crosses itself.
 
 Elementwise, on points given as 3-tuples of scalars (:func:`wrap_point`) or as arrays with a leading
 axis of wraps (:func:`wrap_local`), with no dynamic indexing (the form XLA vectorises on the CPU);
-equal to MuJoCo's C API and ``mjx``'s ``wrap`` (``tests/hand/test_wrapping.py``).
+equal to MuJoCo's C API and ``mjx``'s ``wrap`` (``tests/hand/test_tendons.py``).
 
 References:
   MuJoCo documentation, "Tendon wrapping" (``mju_wrap``, ``mju_wrapCircle``).
@@ -95,9 +95,9 @@ def circle(ax, ay, bx, by, sx, sy, has_side, r):
 
 def wrap_point(p0, p1, side, r, has_side, sphere: bool):
   """The tendon path from p0 to p1 around one sphere or cylinder, in the geom's own frame (centre
-  at the origin; a cylinder's axis is z). Points are 3-tuples of scalars
-  (:mod:`ftm_jax.hand.vec3`): elementwise over any shape they share, which is what a vmapped
-  caller wants (no stacks or strided components in the batch).
+  at the origin; a cylinder's axis is z). Points are 3-tuples (:mod:`ftm_jax.hand.vec3`) of
+  scalars or of arrays of one shape, elementwise over it (:func:`wrap_local` passes the columns of
+  W wraps).
 
   Args:
     p0, p1: the segment's ends.
