@@ -38,7 +38,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from ftm_jax.hand import vec3
+from ftm_jax.geometry import vec3
 
 SLIDE, HINGE = 2, 3  # mjJNTSLIDE, mjJNTHINGE
 _GRAVITY_BIT = 128  # mjDSBL_GRAVITY
@@ -120,7 +120,7 @@ def supported(mx, chains, extra=()) -> str | None:
 
 
 # Poses are (3,) and (3, 3) array ops; the dynamics take their entries as 3-tuples and rows of
-# scalars (:mod:`ftm_jax.hand.vec3`), and only the outputs are stacked, by one concatenate.
+# scalars (:mod:`ftm_jax.geometry.vec3`), and only the outputs are stacked, by one concatenate.
 
 
 def quat_mats(q):
@@ -219,7 +219,7 @@ class _Dof(NamedTuple):
 
 
 def _split(mx, poses: Poses):
-  """:class:`Poses` as 3-tuples and rows of scalars (see :mod:`ftm_jax.hand.vec3`)."""
+  """:class:`Poses` as 3-tuples and rows of scalars (see :mod:`ftm_jax.geometry.vec3`)."""
   hinge = lambda d: int(mx.jnt_type[int(mx.dof_jntid[d])]) == HINGE
   dofs = {d: _Dof(vec3.vec(a), vec3.vec(poses.anchor[d]), hinge(d)) for d, a in poses.axis.items()}
   return ({b: vec3.vec(v) for b, v in poses.xpos.items()},
@@ -314,7 +314,7 @@ def chain_terms(mx, chains, poses: Poses, *, mass: bool = True, gravity: bool = 
     rows += [] if grav is None else list(grav)
     parts += rows
     sizes.append(len(rows))
-  # one concatenate of every output entry (see ftm_jax.hand.vec3)
+  # one concatenate of every output entry (see ftm_jax.geometry.vec3)
   flat = jnp.concatenate([full(x) for x in parts])
   out, at = [], 0
   for f, n in zip(chains, sizes):

@@ -18,7 +18,7 @@ chains' own from :mod:`ftm_jax.hand.rigid`):
   its subtree centre of mass; any point gives the same value, ``cdof_i`` being the velocity of
   the motion at ``c``) and ``divisor_s`` the pulley divisor: MuJoCo's ``mj_tendon``, term by term (a segment with
   both ends on one body has no moment), summed per (body, tendon) and then per dof, on 3-tuples
-  of scalars (:mod:`ftm_jax.hand.vec3`).
+  of scalars (:mod:`ftm_jax.geometry.vec3`).
 
 Fixed tendons: ``L = sum_j coef_j q_j``, ``ten_J`` the coefficients. Springs at zero velocity
 (``mj_passive`` without dampers): tendon ``f = k (L_lo - L)`` below the spring's lower length,
@@ -42,7 +42,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from ftm_jax.hand import rigid, vec3, wrapping
+from ftm_jax.geometry import vec3
+from ftm_jax.hand import rigid, wrapping
 
 _JOINT, _PULLEY, _SITE, _SPHERE, _CYLINDER = 1, 2, 3, 4, 5
 _HINGE_SLIDE = (rigid.SLIDE, rigid.HINGE)
@@ -212,7 +213,7 @@ def tendon_state(mx, frames: Frames, qpos, tendons, dofs) -> TendonState:
   arithmetic on XLA:CPU); static metadata is reordered instead of results. The wraps of a kind
   are solved together on stacked points (one program per kind: per wrap, the program and its
   compile time would grow with the wraps); the moments are summed on 3-tuples of scalars
-  (:mod:`ftm_jax.hand.vec3`) and packed by one concatenate.
+  (:mod:`ftm_jax.geometry.vec3`) and packed by one concatenate.
 
   Args:
     mx: MJX model.

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ftm_jax.hand import vec3
+from ftm_jax.geometry import vec3
 
 _MINVAL = 1e-15  # mjMINVAL
 
@@ -95,7 +95,7 @@ def circle(ax, ay, bx, by, sx, sy, has_side, r):
 
 def wrap_point(p0, p1, side, r, has_side, sphere: bool):
   """The tendon path from p0 to p1 around one sphere or cylinder, in the geom's own frame (centre
-  at the origin; a cylinder's axis is z). Points are 3-tuples (:mod:`ftm_jax.hand.vec3`) of
+  at the origin; a cylinder's axis is z). Points are 3-tuples (:mod:`ftm_jax.geometry.vec3`) of
   scalars or of arrays of one shape, elementwise over it (:func:`wrap_local` passes the columns of
   W wraps).
 

@@ -75,7 +75,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ftm_jax.geometry import linalg
+from ftm_jax.geometry import linalg, vec3
 from ftm_jax.geometry import zonotope as zt
 from ftm_jax.metrics import force
 
@@ -136,17 +136,6 @@ class DirectionEstimate(NamedTuple):
   offsets: jnp.ndarray
 
 
-def _cross(a, b):
-  """Cross product over the leading axis of (3, ...) arrays."""
-  return jnp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                    a[0] * b[1] - a[1] * b[0]])
-
-
-def _dot(a, b):
-  """Dot product over the leading axis of (3, ...) arrays."""
-  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
 @functools.lru_cache(maxsize=None)
 def _gauss(order: int):
   """Gauss-Legendre nodes and weights on [-1, 1] (NumPy float64, static)."""
@@ -174,16 +163,16 @@ def _tile_signs(g):
   dt = g.dtype
   eps_m = float(jnp.finfo(dt).eps)
   gi, gj = g[:, pi], g[:, pj]  # (3, S)
-  a = _cross(gi, gj)  # (3, S), a_ij = g_i x g_j
-  norm = jnp.sqrt(_dot(g, g))  # (n,)
-  sq = _dot(a, a)
+  a = jnp.stack(vec3.cross(gi, gj))  # (3, S), a_ij = g_i x g_j
+  norm = jnp.sqrt(vec3.dot(g, g))  # (n,)
+  sq = vec3.dot(a, a)
   valid = sq > (1000.0 * eps_m) ** 2 * (norm[pi] * norm[pj]) ** 2
   det = jnp.einsum("cs,cn->sn", a, g)  # det(g_i, g_j, g_k), (S, n)
   scale = (norm[pi] * norm[pj])[:, None] * norm[None, :]
   tie = jnp.abs(det) <= 1000.0 * eps_m * scale
   # first-order term of det(g_i + δ t_i v, g_j + δ t_j v, g_k + δ t_k v)
   v = jnp.asarray(_PERTURB_DIRECTION, dt)
-  vg = _cross(jnp.broadcast_to(v[:, None], g.shape), g)  # v x g_b, (3, n)
+  vg = jnp.stack(vec3.cross(jnp.broadcast_to(v[:, None], g.shape), g))  # v x g_b, (3, n)
   vmat = jnp.einsum("ca,cb->ab", vg, g)  # V[a, b] = v . (g_a x g_b)  (since (v x g_a).g_b)
   t = jnp.asarray(np.sqrt(_primes(n)), dt)
   ti, tj = t[pi][:, None], t[pj][:, None]
@@ -213,15 +202,15 @@ def _edge_integrals(p, q, h, rules):
   dt = p.dtype
   tiny = jnp.finfo(dt).tiny
   e = q - p
-  l2 = _dot(e, e)
+  l2 = vec3.dot(e, e)
   deg = l2 <= tiny
   l2 = jnp.where(deg, 1.0, l2)
   ln = jnp.sqrt(l2)
-  cr = _cross(p, e)
-  scale = jnp.sqrt(_dot(p, p)) + jnp.sqrt(_dot(q, q)) + tiny
-  rho = jnp.maximum(jnp.sqrt(_dot(cr, cr)) / ln, jnp.finfo(dt).eps * scale)
-  t0 = jnp.arcsinh(_dot(p, e) / (ln * rho))
-  t1 = jnp.arcsinh(_dot(q, e) / (ln * rho))
+  cr = vec3.cross(p, e)
+  scale = jnp.sqrt(vec3.dot(p, p)) + jnp.sqrt(vec3.dot(q, q)) + tiny
+  rho = jnp.maximum(jnp.sqrt(vec3.dot(cr, cr)) / ln, jnp.finfo(dt).eps * scale)
+  t0 = jnp.arcsinh(vec3.dot(p, e) / (ln * rho))
+  t1 = jnp.arcsinh(vec3.dot(q, e) / (ln * rho))
   mid = jnp.where((t0 < 0) & (t1 > 0), 0.0, 0.5 * (t0 + t1))
   x = jnp.asarray(np.concatenate([r[0] for r in rules]), dt)
   w = jnp.asarray(np.concatenate([r[1] for r in rules]), dt)
@@ -293,9 +282,9 @@ def _surface(c_p, g_p, r, g_w, d0, rules):
   pi, pj = _pairs(n)
   eps, valid = _tile_signs(g_w)  # (S, n), (S,)
   shift = jnp.einsum("cn,sn->cs", g_p, eps)  # (3, S)
-  a_w = _cross(g_w[:, pi], g_w[:, pj])
+  a_w = jnp.stack(vec3.cross(g_w[:, pi], g_w[:, pj]))
   u = jnp.einsum("kc,ks->cs", r, a_w)  # R^T a_w: outward normal of the "+" tile in P, (3, S)
-  u = u / jnp.sqrt(jnp.maximum(_dot(u, u), jnp.finfo(u.dtype).tiny))
+  u = u / jnp.sqrt(jnp.maximum(vec3.dot(u, u), jnp.finfo(u.dtype).tiny))
   # both tiles of every pair side by side: "+" (centre c + shift), then "-" (c - shift), (3, 2S)
   sigma = jnp.concatenate([jnp.ones_like(valid, u.dtype), -jnp.ones_like(valid, u.dtype)])
   c = c_p[:, None] + sigma[None] * jnp.concatenate([shift, shift], axis=1)
@@ -308,10 +297,12 @@ def _surface(c_p, g_p, r, g_w, d0, rules):
   poly, pa, pb, crosses = _clip(verts, phi)
   p = jnp.moveaxis(poly, 1, 0)  # (3, 8, 2S): the clipped polygon's edges p -> q
   q = jnp.roll(p, -1, axis=1)
-  h = sigma * _dot(u2, c)  # (2S,) signed offsets of the tiles' planes
-  wgt = _dot(u2[:, None], _cross(p, q))  # (8, 2S): u . (p x q), = n . (p x q) in n's orientation
+  h = sigma * vec3.dot(u2, c)  # (2S,) signed offsets of the tiles' planes
+  wgt = vec3.dot(u2[:, None], vec3.cross(p, q))  # (8, 2S): u . (p x q), = n . (p x q) in n's
+  # orientation
   wgt = jnp.where(valid[None], wgt, 0.0)
-  cut_w = jnp.where(valid & crosses, jnp.sign(h) * jnp.abs(_dot(d0[:, None], _cross(pa, pb))), 0.0)
+  cut_w = jnp.where(valid & crosses,
+                    jnp.sign(h) * jnp.abs(vec3.dot(d0[:, None], vec3.cross(pa, pb))), 0.0)
   tiles = _edge_integrals(p, q, jnp.broadcast_to(jnp.abs(h)[None], wgt.shape), rules)
   cuts = _edge_integrals(pa, pb, jnp.zeros_like(h), rules)
   area, cut_area = 0.5 * jnp.sum(wgt), 0.5 * jnp.sum(cut_w)

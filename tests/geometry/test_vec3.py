@@ -1,4 +1,4 @@
-"""ftm_jax.hand.vec3: the 3-tuple helpers against numpy's array products (the oracle), on random
+"""ftm_jax.geometry.vec3: the 3-tuple helpers against numpy's array products (the oracle), on random
 vectors and matrices, and elementwise over a shared shape."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-from ftm_jax.hand import vec3
+from ftm_jax.geometry import vec3
 
 
 @pytest.fixture

@@ -1,7 +1,8 @@
 """3-vectors as tuples of scalars, and (3, 3) matrices as rows of them.
 
 The hand's per-configuration terms (:mod:`ftm_jax.hand.rigid`, :mod:`ftm_jax.hand.tendons`,
-:mod:`ftm_jax.hand.wrapping`) are written on these instead of (3,) and (3, 3) arrays: vmapped over
+:mod:`ftm_jax.hand.wrapping`) are written on these instead of (3,) and (3, 3) arrays, and
+:mod:`ftm_jax.metrics.surface` uses them on (3, ...) arrays (an entry is then a row): vmapped over
 a batch, every operation is then elementwise over the batch, which XLA fuses into a few loops. The
 array form makes each small product a batched dot, each stack a copy and each component a strided
 slice; on XLA:CPU, nested stacks of such expressions are several times slower. Only a function's
